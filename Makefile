@@ -1,0 +1,37 @@
+# Every target sets itself up, idempotently, into .venv.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+OUT     ?= out
+
+.PHONY: venv test demo bench lint clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+# torch first, pinned: 2.13.0 is the CPU build on this machine's disk; an open range
+# would pull a multi-GB CUDA build from PyPI.
+$(STAMP): $(BIN)/python pyproject.toml
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 tests
+
+lint: $(STAMP)
+	$(BIN)/ruff check rugslam tests tools
+
+demo: $(STAMP)
+	$(BIN)/rugslam sim demo -o $(OUT)/demo
+	$(BIN)/rugslam inspect $(OUT)/demo/bag
+
+bench: $(STAMP)
+	$(BIN)/python tools/bench.py
+
+clean:
+	rm -rf $(VENV) $(OUT) .pytest_cache

@@ -1,0 +1,115 @@
+"""The `rugslam` command: parse, call the library, print.
+
+Each subcommand is one small handler; the work happens in the library. Errors the user can
+fix arrive as RugslamError and are printed as one line with exit status 2; Ctrl-C exits 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from rugslam import __version__
+from rugslam.errors import RugslamError
+
+Handler = Callable[[argparse.Namespace], int | None]
+
+
+# ---------------------------------------------------------------------------------------
+# handlers (imports are local so `rugslam --help` stays fast)
+
+
+def _config_dump(args: argparse.Namespace) -> int:
+    from rugslam.config import DEFAULT_HEADER, load_config, to_yaml
+
+    sys.stdout.write(to_yaml(load_config(args.config), DEFAULT_HEADER))
+    return 0
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    from rugslam.io.inspect import inspect_bag
+
+    print(inspect_bag(args.bag).format())
+    return 0
+
+
+def _sim(args: argparse.Namespace) -> int:
+    from rugslam.sim.record import record
+    from rugslam.sim.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    summary = record(
+        scenario,
+        args.output,
+        duration_s=args.duration,
+        seed=args.seed,
+        fmt=args.format,
+        progress=not args.quiet,
+    )
+    print(summary.format())
+    return 0
+
+
+# ---------------------------------------------------------------------------------------
+# parser
+
+
+def _add(sub: argparse._SubParsersAction, name: str, handler: Handler, help: str) -> argparse.ArgumentParser:
+    parser = sub.add_parser(name, help=help, description=help)
+    parser.set_defaults(func=handler)
+    return parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rugslam",
+        description="LiDAR-inertial SLAM, object tracking and clean static maps from ROS bags.",
+    )
+    parser.add_argument("--version", action="version", version=f"rugslam {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks for unexpected errors")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    config = sub.add_parser("config", help="show the configuration")
+    config_sub = config.add_subparsers(dest="config_command", metavar="ACTION", required=True)
+    dump = _add(config_sub, "dump", _config_dump, "print the effective configuration as commented YAML")
+    dump.add_argument("--config", help="YAML file to overlay on the defaults")
+
+    p = _add(sub, "inspect", _inspect, "summarise a bag: topics, rates, lidar fields, sensors, transforms")
+    p.add_argument("bag", help="ROS1 .bag, ROS2 bag folder (sqlite3 or mcap), or .mcap file")
+
+    p = _add(sub, "sim", _sim, "simulate a rugged-forest scenario into a bag plus exact ground truth")
+    p.add_argument("scenario", help="scenario name (sim00..sim07, demo) or a scenario YAML file")
+    p.add_argument("-o", "--output", required=True, help="output folder (bag/ and ground_truth/)")
+    p.add_argument("--duration", type=float, default=None, help="seconds to simulate (default: scenario's)")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: scenario's)")
+    p.add_argument("--format", choices=["mcap", "ros1"], default="mcap", help="bag format (default: mcap)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except RugslamError as exc:
+        print(f"rugslam: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("rugslam: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # e.g. `rugslam config dump | head`
+        return 0
+    except Exception as exc:
+        if args.debug:
+            raise
+        print(
+            f"rugslam: internal error: {type(exc).__name__}: {exc} (rerun with --debug for details)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Metrics: trajectories, tracking, prediction, map quality."""

@@ -1,0 +1,1 @@
+"""GTSAM pieces: IMU preintegration, lidar odometry/loop factors, object landmarks, iSAM2."""

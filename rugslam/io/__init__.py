@@ -1,0 +1,1 @@
+"""Bags (read/write), PointCloud2 <-> numpy, images, tf/extrinsics, file formats."""

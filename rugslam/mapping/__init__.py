@@ -1,0 +1,1 @@
+"""Mapping: voxel map, dynamic-point removal, static map export."""

@@ -1,0 +1,1 @@
+"""Objects: detection (lidar, camera, fusion), tracking, prediction."""

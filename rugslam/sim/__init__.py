@@ -1,0 +1,1 @@
+"""The rugged-forest simulator: world, actors, robot motion, sensors, recording."""

@@ -1,0 +1,1 @@
+"""LiDAR-inertial odometry: deskew, registration, keyframes, loop closure, the odometry loop."""

@@ -1,0 +1,174 @@
+"""Plain records that every stage shares.
+
+Conventions (see DESIGN.md): time is int64 nanoseconds; poses are 4x4 float64 numpy arrays
+named ``T_<parent>_<child>`` (child expressed in parent); SI units; frames after REP-103/105.
+Records hold numpy arrays and plain values only: no gtsam, open3d or ROS types cross a module
+boundary.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+
+NS_PER_S = 1_000_000_000
+
+
+def ns_to_s(stamp_ns: int | np.ndarray) -> float | np.ndarray:
+    """Nanoseconds (int64) to float seconds; arrays stay arrays."""
+    if isinstance(stamp_ns, np.ndarray):
+        return stamp_ns.astype(np.int64) / NS_PER_S
+    return int(stamp_ns) / NS_PER_S
+
+
+def s_to_ns(stamp_s: float | np.ndarray) -> int | np.ndarray:
+    """Float seconds to int64 nanoseconds, rounded to the nearest nanosecond."""
+    if isinstance(stamp_s, np.ndarray):
+        return np.round(stamp_s * NS_PER_S).astype(np.int64)
+    return int(round(float(stamp_s) * NS_PER_S))
+
+
+class SemanticClass(IntEnum):
+    """Point and object classes, using SemanticKITTI's ids where one exists.
+
+    A ``.label`` value is ``class_id | (instance_id << 16)``; instance 0 means static.
+    """
+
+    UNLABELED = 0
+    PERSON = 30  # pedestrians (actors)
+    TROLLEY = 20  # SemanticKITTI "other-vehicle": hand carts and trolleys (actors)
+    VEGETATION = 70  # canopies and bushes
+    TRUNK = 71
+    TERRAIN = 72
+    OTHER_OBJECT = 99  # rocks
+
+
+#: Classes of things that move (the tracker's classes).
+DYNAMIC_CLASSES = (SemanticClass.PERSON, SemanticClass.TROLLEY)
+
+
+def class_name(class_id: int) -> str:
+    """Lower-case name of a SemanticClass id, e.g. 30 -> 'person'."""
+    return SemanticClass(class_id).name.lower()
+
+
+@dataclass
+class Sweep:
+    """One lidar sweep in the sensor frame.
+
+    ``stamp_ns`` is the sweep start (header.stamp). ``time`` is each point's offset after it,
+    in seconds (float32), or None when the sensor does not provide it.
+    """
+
+    stamp_ns: int
+    xyz: np.ndarray  # (N, 3) float64, metres, in `frame_id`
+    time: np.ndarray | None = None  # (N,) float32, seconds after stamp_ns
+    intensity: np.ndarray | None = None  # (N,) float32
+    ring: np.ndarray | None = None  # (N,) uint16, laser index
+    frame_id: str = "lidar"
+
+    def __len__(self) -> int:
+        return int(self.xyz.shape[0])
+
+
+@dataclass
+class ImuSamples:
+    """A run of IMU samples in the IMU frame, time-ordered.
+
+    ``linear_acceleration`` is specific force (includes the reaction to gravity: an IMU at
+    rest with z up reads about +9.81 m/s^2 on z).
+    """
+
+    stamps_ns: np.ndarray  # (N,) int64
+    angular_velocity: np.ndarray  # (N, 3) rad/s
+    linear_acceleration: np.ndarray  # (N, 3) m/s^2
+    frame_id: str = "imu"
+
+    def __len__(self) -> int:
+        return int(self.stamps_ns.shape[0])
+
+    @staticmethod
+    def empty(frame_id: str = "imu") -> ImuSamples:
+        return ImuSamples(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), frame_id)
+
+
+@dataclass
+class Image:
+    """A camera image. ``data`` is (H, W) or (H, W, C) as the encoding implies."""
+
+    stamp_ns: int
+    data: np.ndarray
+    encoding: str  # ROS encoding: mono8, rgb8, bgr8, 16UC1, 32FC1, ...
+    frame_id: str = "camera"
+
+
+@dataclass
+class CameraInfo:
+    """Pinhole intrinsics of a camera (optical frame: z forward, x right, y down)."""
+
+    width: int
+    height: int
+    K: np.ndarray  # (3, 3) intrinsic matrix, pixels
+    D: np.ndarray = field(default_factory=lambda: np.zeros(5))  # distortion coefficients
+    distortion_model: str = "plumb_bob"
+    frame_id: str = "camera"
+
+    @property
+    def P(self) -> np.ndarray:
+        """(3, 4) projection matrix [K | 0]."""
+        return np.hstack([self.K, np.zeros((3, 1))])
+
+
+@dataclass
+class StaticTransform:
+    """A fixed transform: ``T`` is the pose of ``child`` in ``parent`` (T_parent_child)."""
+
+    parent: str
+    child: str
+    T: np.ndarray  # (4, 4) float64
+
+
+@dataclass
+class Frame:
+    """What the pipeline processes once per lidar sweep.
+
+    The sweep, the IMU samples since the previous sweep's start up to the end of this one,
+    and the camera image nearest to the sweep (if any).
+    """
+
+    sweep: Sweep
+    imu: ImuSamples
+    image: Image | None = None
+
+
+@dataclass
+class Trajectory:
+    """Timestamped poses of one frame in another (e.g. T_map_lidar at each sweep)."""
+
+    stamps_ns: np.ndarray  # (N,) int64
+    poses: np.ndarray  # (N, 4, 4) float64
+
+    def __len__(self) -> int:
+        return int(self.stamps_ns.shape[0])
+
+
+@dataclass
+class Box3D:
+    """An oriented 3D box: centre, size and yaw about the frame's z axis."""
+
+    center: np.ndarray  # (3,) metres
+    size: np.ndarray  # (3,) length (along heading), width, height, metres
+    yaw: float  # rad, heading about +z
+
+
+@dataclass
+class Detection:
+    """One detection in one frame: a 3D box (lidar) and/or a 2D box (image)."""
+
+    stamp_ns: int
+    class_id: int  # SemanticClass
+    score: float
+    box: Box3D | None = None  # in the sensor frame unless stated otherwise
+    box2d: np.ndarray | None = None  # (4,) u_min, v_min, u_max, v_max, pixels
