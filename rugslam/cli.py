@@ -85,6 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=None, help="random seed (default: scenario's)")
     p.add_argument("--format", choices=["mcap", "ros1"], default="mcap", help="bag format (default: mcap)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+    evaluate = sub.add_parser("eval", help="score a stage's output against ground truth")
+    eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="WHAT", required=True)
+    del eval_sub  # each evaluation adds itself here: p = _add(eval_sub, "NAME", handler, help)
     return parser
 
 
