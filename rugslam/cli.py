@@ -51,6 +51,23 @@ def _sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval_traj(args: argparse.Namespace) -> int:
+    from rugslam.eval.trajectory import evaluate
+    from rugslam.io.poses import read_poses
+
+    errors = evaluate(
+        read_poses(args.estimate, args.format),
+        read_poses(args.ground_truth, args.format),
+        by="index" if args.format == "kitti" else "time",  # KITTI files carry no stamps
+        max_diff_s=args.max_diff,
+        alignment=args.align,
+        delta=args.delta,
+        delta_unit=args.delta_unit,
+    )
+    print(errors.format())
+    return 0
+
+
 # ---------------------------------------------------------------------------------------
 # parser
 
@@ -88,7 +105,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     evaluate = sub.add_parser("eval", help="score a stage's output against ground truth")
     eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="WHAT", required=True)
-    del eval_sub  # each evaluation adds itself here: p = _add(eval_sub, "NAME", handler, help)
+    p = _add(eval_sub, "traj", _eval_traj, "ATE (after alignment) and RPE of an estimated trajectory")
+    p.add_argument("estimate", help="estimated poses (TUM or KITTI file)")
+    p.add_argument("ground_truth", help="ground-truth poses, same format")
+    p.add_argument("--format", choices=["tum", "kitti"], default="tum", help="pose file format (default: tum)")
+    p.add_argument("--max-diff", type=float, default=0.02, help="s, largest stamp difference of a TUM pair")
+    p.add_argument("--align", choices=["se3", "sim3", "none"], default="se3", help="alignment (default: se3)")
+    p.add_argument("--delta", type=float, default=1, help="RPE step (default: 1)")
+    p.add_argument("--delta-unit", choices=["frames", "m"], default="frames", help="RPE step unit")
     return parser
 
 

@@ -41,12 +41,143 @@ class IoConfig(Section):
     max_image_offset_s: float = Field(
         0.05, description="s, largest |image stamp - sweep stamp| for an image to join a frame"
     )
+    max_latency_s: float = Field(
+        0.2, description="s, longest a message may be recorded after its stamp and still join its frame"
+    )
+
+
+class PredictionConfig(Section):
+    """Trajectory prediction: MANTRA candidates selected by a Kalman filter, and its training."""
+
+    model_dir: str | None = Field(
+        None, description="folder of a model from `rugslam predict train`; null = the Kalman filter alone"
+    )
+    past_steps: int = Field(20, ge=2, description="frames of history MANTRA reads (shorter: Kalman filter alone)")
+    future_steps: int = Field(40, ge=1, description="frames predicted")
+    hz: float = Field(10.0, gt=0, description="Hz, track sampling rate the model is trained at")
+    num_candidates: int = Field(5, ge=1, description="K, memories read per track = candidate futures")
+    selection_horizon_s: float = Field(
+        1.0, gt=0, description="s, the Kalman rollout over which the nearest candidate is selected"
+    )
+    rotate_to_heading: bool = Field(True, description="normalise each history to heading along +x (bool)")
+    kf_accel_std_mps2: float = Field(
+        0.5, gt=0, description="m/s^2, Kalman filter white-acceleration noise (refit on training data)"
+    )
+    kf_meas_std_m: float = Field(0.05, gt=0, description="m, Kalman filter position measurement noise")
+    fit_kf_noise: bool = Field(
+        True, description="choose kf_accel_std_mps2 on the training windows, stored in the model (bool)"
+    )
+    lsf_degree: int = Field(2, ge=1, description="degree of the least-squares polynomial baseline (in time)")
+    conv_channels: int = Field(16, ge=1, description="channels of the encoders' 1D convolution")
+    feature_size: int = Field(48, ge=1, description="size of a past or future feature (encoder GRU state)")
+    residual_to_cv: bool = Field(
+        True, description="encode futures relative to the constant-velocity extrapolation (bool)"
+    )
+    batch_size: int = Field(32, ge=1, description="windows per autoencoder training step")
+    learning_rate: float = Field(1e-3, gt=0, description="Adam step size of both stages (unitless)")
+    stage1_epochs: int = Field(40, ge=1, description="autoencoder epochs (stopped early by the time budget)")
+    stage2_epochs: int = Field(3, ge=1, description="memory-controller epochs, memory refilled each epoch")
+    write_tolerance_mps: float = Field(
+        0.2, gt=0, description="m per s of horizon: a memory misses a step beyond tolerance = this x time"
+    )
+    mirror_augment: bool = Field(True, description="also train on histories mirrored about the heading (bool)")
+    max_train_minutes: float = Field(10.0, gt=0, description="min, wall-clock budget of both training stages")
+
+
+class SlamConfig(Section):
+    """The LIO backbone: IMU noise, keyframes, registration, lidar factors, loop closure."""
+
+    # IMU noise, continuous-time densities (a datasheet's values, or an Allan-variance fit)
+    imu_acc_noise_density: float = Field(3.99e-3, gt=0, description="m/s^2/sqrt(Hz), accel. white noise")
+    imu_gyro_noise_density: float = Field(1.56e-3, gt=0, description="rad/s/sqrt(Hz), gyroscope white noise")
+    imu_acc_bias_random_walk: float = Field(
+        6.44e-5, gt=0, description="m/s^3/sqrt(Hz), accelerometer bias random walk"
+    )
+    imu_gyro_bias_random_walk: float = Field(
+        3.56e-5, gt=0, description="rad/s^2/sqrt(Hz), gyroscope bias random walk"
+    )
+    imu_integration_sigma: float = Field(
+        1e-4, gt=0, description="m/s/sqrt(Hz), preintegration's own position-integration noise"
+    )
+    imu_acc_bias_prior_sigma: float = Field(0.1, gt=0, description="m/s^2, first accel. bias prior std")
+    imu_gyro_bias_prior_sigma: float = Field(0.01, gt=0, description="rad/s, first gyro bias prior std")
+    gravity_m_s2: float = Field(9.80665, gt=0, description="m/s^2, gravity magnitude (along -z of map)")
+    # keyframes, as LIO-SAM selects them
+    keyframe_distance_m: float = Field(1.0, gt=0, description="m, travel that makes a new keyframe")
+    keyframe_angle_rad: float = Field(0.2, gt=0, description="rad, rotation that makes a new keyframe")
+    # registration (small_gicp) and the local map
+    registration_method: str = Field("gicp", pattern="^(gicp|vgicp)$", description="gicp or vgicp (unitless)")
+    registration_voxel_m: float = Field(0.25, gt=0, description="m, voxel size the sweep is downsampled to")
+    registration_neighbors: int = Field(10, ge=5, description="points per local covariance estimate (count)")
+    registration_max_iterations: int = Field(30, ge=1, description="Gauss-Newton iterations at most (count)")
+    map_voxel_m: float = Field(0.5, gt=0, description="m, voxel size of the hashed local map")
+    map_points_per_voxel: int = Field(20, ge=1, description="points kept per local-map voxel at most (count)")
+    map_radius_m: float = Field(100.0, gt=0, description="m, local-map voxels farther than this are dropped")
+    max_range_m: float = Field(100.0, gt=0, description="m, sensor range (r_max of the threshold)")
+    min_range_m: float = Field(1.0, ge=0, description="m, closer points (the robot itself) are dropped")
+    initial_threshold_m: float = Field(2.0, gt=0, description="m, correspondence threshold at start")
+    min_motion_m: float = Field(0.1, ge=0, description="m, smaller deviations do not adapt it")
+    lidar_min_sigma_m: float = Field(0.01, gt=0, description="m, floor on a lidar factor's translation std")
+    lidar_min_sigma_rad: float = Field(0.002, gt=0, description="rad, floor on a lidar factor's rotation std")
+    # loop closure
+    loop_radius_m: float = Field(10.0, gt=0, description="m, search radius over keyframe positions")
+    loop_min_age_s: float = Field(30.0, ge=0, description="s, a loop candidate is this much older")
+    loop_min_inlier_fraction: float = Field(
+        0.5, gt=0, le=1, description="fraction (0..1) of source points matched for a loop to be accepted"
+    )
+
+
+class TrackingConfig(Section):
+    """3D multi-object tracking: the paper's lidar-camera fusion tracker and the AB3DMOT baseline.
+
+    Gates are the paper's theta = a * |v_xy| + b, |v_xy| the track's ground-plane speed (m/s).
+    Defaults are reasoned for 10 Hz data without ego-motion compensation (see
+    tools/bench_tracking.py): the 3D gate covers detector noise (~0.3 m) plus the drift of a far
+    object while the ego vehicle turns (~1 m per frame at 30 m); the pixel gates cover the
+    offset between a projected 3D centre and a 2D box centre plus that error seen at 10 m.
+    """
+
+    frame_period_s: float = Field(0.1, gt=0, description="s, time between frames when detections carry none")
+    gate_3d_a_s: float = Field(0.1, ge=0, description="s, 3D gate (P_pre vs P_L) widening per m/s of speed")
+    gate_3d_b_m: float = Field(2.0, gt=0, description="m, 3D gate (P_pre vs P_L) at standstill")
+    gate_pre_img_a_px_s_per_m: float = Field(
+        5.0, ge=0, description="px per m/s, image gate (p_pre vs p_img) widening per m/s of speed"
+    )
+    gate_pre_img_b_px: float = Field(60.0, gt=0, description="px, image gate (p_pre vs p_img) at standstill")
+    gate_lidar_img_a_px_s_per_m: float = Field(
+        0.0, ge=0, description="px per m/s, lidar-image gate (p_L vs p_img), speed of the track P_L matched"
+    )
+    gate_lidar_img_b_px: float = Field(40.0, gt=0, description="px, lidar-image gate (p_L vs p_img)")
+    min_hits: int = Field(3, ge=1, description="consecutive measured frames confirming a track (count)")
+    max_coast: int = Field(5, ge=1, description="consecutive unsupported frames that delete a track (death)")
+    init_pos_var_m2: float = Field(1.0, gt=0, description="m^2, initial position variance of a new track")
+    init_vel_var_m2ps2: float = Field(100.0, gt=0, description="(m/s)^2, initial velocity variance")
+    process_pos_var_m2ps: float = Field(0.1, gt=0, description="m^2 per s, position process noise")
+    process_vel_var_m2ps3: float = Field(4.0, gt=0, description="(m/s)^2 per s, velocity process noise")
+    meas_var_m2: float = Field(0.1, gt=0, description="m^2, variance of a lidar box centre")
+    report_coasting: bool = Field(False, description="also report unsupported confirmed tracks (bool)")
+    image_width_px: int = Field(1242, gt=0, description="px, image width for clipping projected boxes")
+    image_height_px: int = Field(375, gt=0, description="px, image height for clipping projected boxes")
+    ab3dmot_metric: str = Field("giou_3d", pattern="^(giou_3d|iou_3d)$", description="AB3DMOT affinity")
+    ab3dmot_threshold_car: float = Field(-0.2, description="AB3DMOT min. car affinity (unitless)")
+    ab3dmot_threshold_pedestrian: float = Field(
+        -0.4, description="AB3DMOT minimum affinity for a pedestrian match (unitless)"
+    )
+    ab3dmot_min_hits_car: int = Field(3, ge=1, description="AB3DMOT car min_hits (count)")
+    ab3dmot_min_hits_pedestrian: int = Field(1, ge=1, description="AB3DMOT pedestrian min_hits (count)")
+    ab3dmot_max_age_car: int = Field(2, ge=1, description="AB3DMOT car max_age (frames)")
+    ab3dmot_max_age_pedestrian: int = Field(4, ge=1, description="AB3DMOT pedestrian max_age (frames)")
 
 
 class Config(Section):
     """Everything `rugslam map` and the library stages read."""
 
     io: IoConfig = Field(default_factory=IoConfig, description="bag topics and frame assembly")
+    tracking: TrackingConfig = Field(default_factory=TrackingConfig, description="3D multi-object tracking")
+    slam: SlamConfig = Field(default_factory=SlamConfig, description="LIO backbone: IMU, registration, graph")
+    prediction: PredictionConfig = Field(
+        default_factory=PredictionConfig, description="trajectory prediction (MANTRA + Kalman filter)"
+    )
 
 
 # ---------------------------------------------------------------------------------------

@@ -172,3 +172,30 @@ class Detection:
     score: float
     box: Box3D | None = None  # in the sensor frame unless stated otherwise
     box2d: np.ndarray | None = None  # (4,) u_min, v_min, u_max, v_max, pixels
+
+
+@dataclass
+class Futures:
+    """Predicted futures of tracks from one present instant, in the frame of their histories.
+
+    Point k (0-based) of a future lies ``(k + 1) * step_ns`` after the present.
+    """
+
+    track_ids: np.ndarray  # (N,) int64
+    step_ns: int  # time between future points
+    selected: np.ndarray  # (N, F, D) metres: the prediction (MANTRA candidate nearest the Kalman filter)
+    candidates: np.ndarray  # (N, K, F, D) metres, most similar memory first
+    from_kf: np.ndarray  # (N,) bool: history too short for MANTRA, the Kalman filter predicted alone
+
+
+@dataclass
+class TrackedObject:
+    """One tracked object at one frame, as a tracker reports it."""
+
+    stamp_ns: int
+    track_id: int
+    class_id: int  # majority vote of the detections it was measured by
+    score: float  # score of the detection that last measured it
+    box: Box3D  # in the tracking frame (world when poses are given, else the sensor frame)
+    velocity: np.ndarray  # (3,) m/s in the tracking frame
+    box2d: np.ndarray | None = None  # (4,) u_min, v_min, u_max, v_max, pixels

@@ -13,3 +13,153 @@ io:
   camera_info_topic: null
   # s, largest |image stamp - sweep stamp| for an image to join a frame
   max_image_offset_s: 0.05
+  # s, longest a message may be recorded after its stamp and still join its frame
+  max_latency_s: 0.2
+# 3D multi-object tracking
+tracking:
+  # s, time between frames when detections carry none
+  frame_period_s: 0.1
+  # s, 3D gate (P_pre vs P_L) widening per m/s of speed
+  gate_3d_a_s: 0.1
+  # m, 3D gate (P_pre vs P_L) at standstill
+  gate_3d_b_m: 2.0
+  # px per m/s, image gate (p_pre vs p_img) widening per m/s of speed
+  gate_pre_img_a_px_s_per_m: 5.0
+  # px, image gate (p_pre vs p_img) at standstill
+  gate_pre_img_b_px: 60.0
+  # px per m/s, lidar-image gate (p_L vs p_img), speed of the track P_L matched
+  gate_lidar_img_a_px_s_per_m: 0.0
+  # px, lidar-image gate (p_L vs p_img)
+  gate_lidar_img_b_px: 40.0
+  # consecutive measured frames confirming a track (count)
+  min_hits: 3
+  # consecutive unsupported frames that delete a track (death)
+  max_coast: 5
+  # m^2, initial position variance of a new track
+  init_pos_var_m2: 1.0
+  # (m/s)^2, initial velocity variance
+  init_vel_var_m2ps2: 100.0
+  # m^2 per s, position process noise
+  process_pos_var_m2ps: 0.1
+  # (m/s)^2 per s, velocity process noise
+  process_vel_var_m2ps3: 4.0
+  # m^2, variance of a lidar box centre
+  meas_var_m2: 0.1
+  # also report unsupported confirmed tracks (bool)
+  report_coasting: false
+  # px, image width for clipping projected boxes
+  image_width_px: 1242
+  # px, image height for clipping projected boxes
+  image_height_px: 375
+  # AB3DMOT affinity
+  ab3dmot_metric: giou_3d
+  # AB3DMOT min. car affinity (unitless)
+  ab3dmot_threshold_car: -0.2
+  # AB3DMOT minimum affinity for a pedestrian match (unitless)
+  ab3dmot_threshold_pedestrian: -0.4
+  # AB3DMOT car min_hits (count)
+  ab3dmot_min_hits_car: 3
+  # AB3DMOT pedestrian min_hits (count)
+  ab3dmot_min_hits_pedestrian: 1
+  # AB3DMOT car max_age (frames)
+  ab3dmot_max_age_car: 2
+  # AB3DMOT pedestrian max_age (frames)
+  ab3dmot_max_age_pedestrian: 4
+# LIO backbone: IMU, registration, graph
+slam:
+  # m/s^2/sqrt(Hz), accel. white noise
+  imu_acc_noise_density: 0.00399
+  # rad/s/sqrt(Hz), gyroscope white noise
+  imu_gyro_noise_density: 0.00156
+  # m/s^3/sqrt(Hz), accelerometer bias random walk
+  imu_acc_bias_random_walk: 6.44e-05
+  # rad/s^2/sqrt(Hz), gyroscope bias random walk
+  imu_gyro_bias_random_walk: 3.56e-05
+  # m/s/sqrt(Hz), preintegration's own position-integration noise
+  imu_integration_sigma: 0.0001
+  # m/s^2, first accel. bias prior std
+  imu_acc_bias_prior_sigma: 0.1
+  # rad/s, first gyro bias prior std
+  imu_gyro_bias_prior_sigma: 0.01
+  # m/s^2, gravity magnitude (along -z of map)
+  gravity_m_s2: 9.80665
+  # m, travel that makes a new keyframe
+  keyframe_distance_m: 1.0
+  # rad, rotation that makes a new keyframe
+  keyframe_angle_rad: 0.2
+  # gicp or vgicp (unitless)
+  registration_method: gicp
+  # m, voxel size the sweep is downsampled to
+  registration_voxel_m: 0.25
+  # points per local covariance estimate (count)
+  registration_neighbors: 10
+  # Gauss-Newton iterations at most (count)
+  registration_max_iterations: 30
+  # m, voxel size of the hashed local map
+  map_voxel_m: 0.5
+  # points kept per local-map voxel at most (count)
+  map_points_per_voxel: 20
+  # m, local-map voxels farther than this are dropped
+  map_radius_m: 100.0
+  # m, sensor range (r_max of the threshold)
+  max_range_m: 100.0
+  # m, closer points (the robot itself) are dropped
+  min_range_m: 1.0
+  # m, correspondence threshold at start
+  initial_threshold_m: 2.0
+  # m, smaller deviations do not adapt it
+  min_motion_m: 0.1
+  # m, floor on a lidar factor's translation std
+  lidar_min_sigma_m: 0.01
+  # rad, floor on a lidar factor's rotation std
+  lidar_min_sigma_rad: 0.002
+  # m, search radius over keyframe positions
+  loop_radius_m: 10.0
+  # s, a loop candidate is this much older
+  loop_min_age_s: 30.0
+  # fraction (0..1) of source points matched for a loop to be accepted
+  loop_min_inlier_fraction: 0.5
+# trajectory prediction (MANTRA + Kalman filter)
+prediction:
+  # folder of a model from `rugslam predict train`; null = the Kalman filter alone
+  model_dir: null
+  # frames of history MANTRA reads (shorter: Kalman filter alone)
+  past_steps: 20
+  # frames predicted
+  future_steps: 40
+  # Hz, track sampling rate the model is trained at
+  hz: 10.0
+  # K, memories read per track = candidate futures
+  num_candidates: 5
+  # s, the Kalman rollout over which the nearest candidate is selected
+  selection_horizon_s: 1.0
+  # normalise each history to heading along +x (bool)
+  rotate_to_heading: true
+  # m/s^2, Kalman filter white-acceleration noise (refit on training data)
+  kf_accel_std_mps2: 0.5
+  # m, Kalman filter position measurement noise
+  kf_meas_std_m: 0.05
+  # choose kf_accel_std_mps2 on the training windows, stored in the model (bool)
+  fit_kf_noise: true
+  # degree of the least-squares polynomial baseline (in time)
+  lsf_degree: 2
+  # channels of the encoders' 1D convolution
+  conv_channels: 16
+  # size of a past or future feature (encoder GRU state)
+  feature_size: 48
+  # encode futures relative to the constant-velocity extrapolation (bool)
+  residual_to_cv: true
+  # windows per autoencoder training step
+  batch_size: 32
+  # Adam step size of both stages (unitless)
+  learning_rate: 0.001
+  # autoencoder epochs (stopped early by the time budget)
+  stage1_epochs: 40
+  # memory-controller epochs, memory refilled each epoch
+  stage2_epochs: 3
+  # m per s of horizon: a memory misses a step beyond tolerance = this x time
+  write_tolerance_mps: 0.2
+  # also train on histories mirrored about the heading (bool)
+  mirror_augment: true
+  # min, wall-clock budget of both training stages
+  max_train_minutes: 10.0
