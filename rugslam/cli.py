@@ -68,6 +68,25 @@ def _eval_traj(args: argparse.Namespace) -> int:
     return 0
 
 
+def _track_kitti(args: argparse.Namespace) -> int:
+    from rugslam.config import load_config
+    from rugslam.objects.tracking.kitti import track_kitti
+
+    cfg = load_config(args.config).tracking
+    camera = not args.no_camera
+    run = track_kitti(args.data_dir, args.output, args.seqs, args.classes, args.method, camera, cfg)
+    print(run.format())
+    return 0
+
+
+def _eval_kitti_tracking(args: argparse.Namespace) -> int:
+    from rugslam.eval.kitti_tracking import evaluate_class, format_results, load_sequences
+
+    seqs = load_sequences(args.gt_dir, args.result_dir, args.seqs)
+    print(format_results([evaluate_class(seqs, c) for c in args.classes]))
+    return 0
+
+
 # ---------------------------------------------------------------------------------------
 # parser
 
@@ -103,12 +122,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=["mcap", "ros1"], default="mcap", help="bag format (default: mcap)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
+    track = sub.add_parser("track", help="track objects in detection files")
+    track_sub = track.add_subparsers(dest="track_command", metavar="DATASET", required=True)
+    p = _add(track_sub, "kitti", _track_kitti, "track a KITTI-layout folder into KITTI result files")
+    p.add_argument("data_dir", help="folder with calib/, detections/pointrcnn_3d/, detections/rrc_2d/")
+    p.add_argument("-o", "--output", required=True, help="output folder for SSSS.txt result files")
+    p.add_argument("--seqs", nargs="+", default=None, help="sequences (default: every one in calib/)")
+    p.add_argument("--classes", nargs="+", default=["Car", "Pedestrian"], help="default: Car Pedestrian")
+    p.add_argument("--method", choices=["rugslam", "ab3dmot"], default="rugslam", help="default: rugslam")
+    p.add_argument("--no-camera", action="store_true", help="lidar only: ignore the image detections")
+    p.add_argument("--config", help="YAML file to overlay on the defaults (its tracking: section)")
+
     evaluate = sub.add_parser("eval", help="score a stage's output against ground truth")
     eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="WHAT", required=True)
+    p = _add(eval_sub, "kitti-tracking", _eval_kitti_tracking, "KITTI tracking metrics per class")
+    p.add_argument("gt_dir", help="folder of ground-truth label files SSSS.txt (label_02)")
+    p.add_argument("result_dir", help="folder of result files SSSS.txt (from `rugslam track kitti`)")
+    p.add_argument("--seqs", nargs="+", default=None, help="sequences (default: every result file)")
+    p.add_argument("--classes", nargs="+", default=["car", "pedestrian"], help="default: car pedestrian")
     p = _add(eval_sub, "traj", _eval_traj, "ATE (after alignment) and RPE of an estimated trajectory")
     p.add_argument("estimate", help="estimated poses (TUM or KITTI file)")
     p.add_argument("ground_truth", help="ground-truth poses, same format")
-    p.add_argument("--format", choices=["tum", "kitti"], default="tum", help="pose file format (default: tum)")
+    p.add_argument("--format", choices=["tum", "kitti"], default="tum", help="pose file format (default tum)")
     p.add_argument("--max-diff", type=float, default=0.02, help="s, largest stamp difference of a TUM pair")
     p.add_argument("--align", choices=["se3", "sim3", "none"], default="se3", help="alignment (default: se3)")
     p.add_argument("--delta", type=float, default=1, help="RPE step (default: 1)")
