@@ -51,6 +51,26 @@ def _sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def _map(args: argparse.Namespace) -> int:
+    from rugslam.config import load_config
+    from rugslam.pipeline import run_map
+
+    cfg = load_config(args.config)
+    for name in ("lidar_topic", "imu_topic", "camera_topic"):
+        if getattr(args, name) is not None:
+            setattr(cfg.io, name, getattr(args, name))
+    run = run_map(
+        args.bag,
+        args.output,
+        cfg,
+        max_frames=args.max_frames,
+        progress=not args.quiet,
+        on_plan=lambda plan: print(plan.format(), flush=True),
+    )
+    print(run.format())
+    return 130 if run.interrupted else 0
+
+
 def _eval_traj(args: argparse.Namespace) -> int:
     from rugslam.eval.trajectory import evaluate
     from rugslam.io.poses import read_poses
@@ -85,6 +105,51 @@ def _eval_kitti_tracking(args: argparse.Namespace) -> int:
     seqs = load_sequences(args.gt_dir, args.result_dir, args.seqs)
     print(format_results([evaluate_class(seqs, c) for c in args.classes]))
     return 0
+
+
+def _predict_train(args: argparse.Namespace) -> int:
+    from rugslam.config import load_config
+    from rugslam.objects.prediction.data import load_windows
+    from rugslam.objects.prediction.io import save_model
+    from rugslam.objects.prediction.train import train
+
+    cfg = load_config(args.config).prediction
+    windows = load_windows(args.data, args.past, args.future)
+    progress = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    model = train(windows, args.hz, cfg, seed=args.seed, max_minutes=args.max_minutes, progress=progress)
+    save_model(model, args.output)
+    print(f"model written to {args.output}: {len(windows)} windows, {len(model.net.memory)} memories")
+    return 0
+
+
+def _predict_eval(args: argparse.Namespace) -> int:
+    from rugslam.config import load_config
+    from rugslam.eval.prediction import evaluate
+    from rugslam.objects.prediction.data import load_windows
+    from rugslam.objects.prediction.io import load_model
+    from rugslam.objects.prediction.predictor import Predictor
+
+    cfg = load_config(args.config).prediction
+    predictor = Predictor(
+        load_model(args.model), num_candidates=cfg.num_candidates, selection_horizon_s=cfg.selection_horizon_s
+    )
+    predictor.check_rate(args.hz)
+    windows = load_windows(args.data, args.past, args.future)
+    report = evaluate(predictor, windows, tuple(args.best_of), cfg.lsf_degree)
+    print(f"{len(report.windows)} windows, {int(report.from_kf.sum())} predicted by the Kalman filter alone")
+    print(report.table())
+    if args.dump:
+        report.write_npz(args.dump)
+    if args.json:
+        report.write_json(args.json)
+    return 0
+
+
+def _add_window_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--past", type=int, required=True, help="observed frames per window")
+    p.add_argument("--future", type=int, required=True, help="predicted frames per window")
+    p.add_argument("--hz", type=float, required=True, help="track sampling rate, Hz (frames per second)")
+    p.add_argument("--config", help="YAML file to overlay on the defaults (its prediction section)")
 
 
 # ---------------------------------------------------------------------------------------
@@ -122,6 +187,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=["mcap", "ros1"], default="mcap", help="bag format (default: mcap)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
+    p = _add(sub, "map", _map, "LiDAR-inertial odometry: a bag into poses, a map and timings")
+    p.add_argument("bag", help="ROS1 .bag, ROS2 bag folder (sqlite3 or mcap), or .mcap file")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--config", help="YAML file to overlay on the defaults")
+    p.add_argument("--lidar-topic", help="PointCloud2 topic (default: found by type)")
+    p.add_argument("--imu-topic", help="Imu topic (default: found by type)")
+    p.add_argument("--camera-topic", help="Image topic (default: found by type)")
+    p.add_argument("--max-frames", type=int, default=None, help="stop after this many sweeps")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
     track = sub.add_parser("track", help="track objects in detection files")
     track_sub = track.add_subparsers(dest="track_command", metavar="DATASET", required=True)
     p = _add(track_sub, "kitti", _track_kitti, "track a KITTI-layout folder into KITTI result files")
@@ -132,6 +207,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["rugslam", "ab3dmot"], default="rugslam", help="default: rugslam")
     p.add_argument("--no-camera", action="store_true", help="lidar only: ignore the image detections")
     p.add_argument("--config", help="YAML file to overlay on the defaults (its tracking: section)")
+
+    predict = sub.add_parser("predict", help="trajectory prediction: train MANTRA, score it")
+    predict_sub = predict.add_subparsers(dest="predict_command", metavar="ACTION", required=True)
+    p = _add(predict_sub, "train", _predict_train, "train MANTRA (both stages) on 'frame id x y [z]' files")
+    p.add_argument("data", nargs="+", help="trajectory files or folders of .txt files")
+    p.add_argument("-o", "--output", required=True, help="model folder to write")
+    _add_window_args(p)
+    p.add_argument("--max-minutes", type=float, default=None, help="training budget, min (default: config's)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    p = _add(predict_sub, "eval", _predict_eval, "ADE/FDE of rugslam, MANTRA best-of-K, KF, LSF and CV")
+    p.add_argument("model", help="model folder from `rugslam predict train`")
+    p.add_argument("data", nargs="+", help="trajectory files or folders of .txt files")
+    _add_window_args(p)
+    p.add_argument("--best-of", type=int, nargs="+", default=[5], help="K of best-of-K rows (default: 5)")
+    p.add_argument("--dump", help="write every window's past, future, prediction and candidates (.npz)")
+    p.add_argument("--json", help="write the scores as JSON")
 
     evaluate = sub.add_parser("eval", help="score a stage's output against ground truth")
     eval_sub = evaluate.add_subparsers(dest="eval_command", metavar="WHAT", required=True)

@@ -52,7 +52,7 @@ class PredictionConfig(Section):
     model_dir: str | None = Field(
         None, description="folder of a model from `rugslam predict train`; null = the Kalman filter alone"
     )
-    past_steps: int = Field(20, ge=2, description="frames of history MANTRA reads (shorter: Kalman filter alone)")
+    past_steps: int = Field(20, ge=2, description="frames of history MANTRA reads (fewer: KF alone)")
     future_steps: int = Field(40, ge=1, description="frames predicted")
     hz: float = Field(10.0, gt=0, description="Hz, track sampling rate the model is trained at")
     num_candidates: int = Field(5, ge=1, description="K, memories read per track = candidate futures")
@@ -73,14 +73,17 @@ class PredictionConfig(Section):
     residual_to_cv: bool = Field(
         True, description="encode futures relative to the constant-velocity extrapolation (bool)"
     )
-    batch_size: int = Field(32, ge=1, description="windows per autoencoder training step")
+    future_dropout: float = Field(
+        0.3, ge=0, lt=1, description="probability a future feature is zeroed in stage 1 (unitless)"
+    )
+    batch_size: int = Field(64, ge=1, description="windows per autoencoder training step")
     learning_rate: float = Field(1e-3, gt=0, description="Adam step size of both stages (unitless)")
     stage1_epochs: int = Field(40, ge=1, description="autoencoder epochs (stopped early by the time budget)")
     stage2_epochs: int = Field(3, ge=1, description="memory-controller epochs, memory refilled each epoch")
     write_tolerance_mps: float = Field(
         0.2, gt=0, description="m per s of horizon: a memory misses a step beyond tolerance = this x time"
     )
-    mirror_augment: bool = Field(True, description="also train on histories mirrored about the heading (bool)")
+    mirror_augment: bool = Field(True, description="also train on tracks mirrored about the heading (bool)")
     max_train_minutes: float = Field(10.0, gt=0, description="min, wall-clock budget of both training stages")
 
 
@@ -125,6 +128,19 @@ class SlamConfig(Section):
     loop_min_inlier_fraction: float = Field(
         0.5, gt=0, le=1, description="fraction (0..1) of source points matched for a loop to be accepted"
     )
+    loop_huber_k: float = Field(1.345, gt=0, description="Huber threshold of a loop factor (whitened units)")
+    # the odometry loop (rugslam.slam.odometry)
+    keyframe_max_interval_s: float = Field(
+        2.0, gt=0, description="s, a keyframe at least this often, so IMU preintegration stays short"
+    )
+    registration_min_inlier_fraction: float = Field(
+        0.3, ge=0, le=1, description="fraction (0..1) of sweep points matched for a registration to count"
+    )
+    initial_rp_sigma_rad: float = Field(0.05, gt=0, description="rad, prior std of the first roll and pitch")
+    initial_velocity_sigma_mps: float = Field(0.5, gt=0, description="m/s, prior std of the first velocity")
+    imu_max_gap_s: float = Field(0.05, gt=0, description="s, longer IMU gaps are bridged (held) with a warning")
+    require_imu: bool = Field(False, description="refuse a bag without IMU instead of running lidar-only (bool)")
+    map_export_voxel_m: float = Field(0.2, gt=0, description="m, voxel size of the exported map.pcd")
 
 
 class TrackingConfig(Section):
@@ -148,6 +164,9 @@ class TrackingConfig(Section):
         0.0, ge=0, description="px per m/s, lidar-image gate (p_L vs p_img), speed of the track P_L matched"
     )
     gate_lidar_img_b_px: float = Field(40.0, gt=0, description="px, lidar-image gate (p_L vs p_img)")
+    lidar_birth_min_score: float | None = Field(
+        None, description="detector score above which lidar alone may start a track; null = the paper's rule"
+    )
     min_hits: int = Field(3, ge=1, description="consecutive measured frames confirming a track (count)")
     max_coast: int = Field(5, ge=1, description="consecutive unsupported frames that delete a track (death)")
     init_pos_var_m2: float = Field(1.0, gt=0, description="m^2, initial position variance of a new track")

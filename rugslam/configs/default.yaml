@@ -31,6 +31,8 @@ tracking:
   gate_lidar_img_a_px_s_per_m: 0.0
   # px, lidar-image gate (p_L vs p_img)
   gate_lidar_img_b_px: 40.0
+  # detector score above which lidar alone may start a track; null = the paper's rule
+  lidar_birth_min_score: null
   # consecutive measured frames confirming a track (count)
   min_hits: 3
   # consecutive unsupported frames that delete a track (death)
@@ -119,11 +121,27 @@ slam:
   loop_min_age_s: 30.0
   # fraction (0..1) of source points matched for a loop to be accepted
   loop_min_inlier_fraction: 0.5
+  # Huber threshold of a loop factor (whitened units)
+  loop_huber_k: 1.345
+  # s, a keyframe at least this often, so IMU preintegration stays short
+  keyframe_max_interval_s: 2.0
+  # fraction (0..1) of sweep points matched for a registration to count
+  registration_min_inlier_fraction: 0.3
+  # rad, prior std of the first roll and pitch
+  initial_rp_sigma_rad: 0.05
+  # m/s, prior std of the first velocity
+  initial_velocity_sigma_mps: 0.5
+  # s, longer IMU gaps are bridged (held) with a warning
+  imu_max_gap_s: 0.05
+  # refuse a bag without IMU instead of running lidar-only (bool)
+  require_imu: false
+  # m, voxel size of the exported map.pcd
+  map_export_voxel_m: 0.2
 # trajectory prediction (MANTRA + Kalman filter)
 prediction:
   # folder of a model from `rugslam predict train`; null = the Kalman filter alone
   model_dir: null
-  # frames of history MANTRA reads (shorter: Kalman filter alone)
+  # frames of history MANTRA reads (fewer: KF alone)
   past_steps: 20
   # frames predicted
   future_steps: 40
@@ -149,8 +167,10 @@ prediction:
   feature_size: 48
   # encode futures relative to the constant-velocity extrapolation (bool)
   residual_to_cv: true
+  # probability a future feature is zeroed in stage 1 (unitless)
+  future_dropout: 0.3
   # windows per autoencoder training step
-  batch_size: 32
+  batch_size: 64
   # Adam step size of both stages (unitless)
   learning_rate: 0.001
   # autoencoder epochs (stopped early by the time budget)
@@ -159,7 +179,7 @@ prediction:
   stage2_epochs: 3
   # m per s of horizon: a memory misses a step beyond tolerance = this x time
   write_tolerance_mps: 0.2
-  # also train on histories mirrored about the heading (bool)
+  # also train on tracks mirrored about the heading (bool)
   mirror_augment: true
   # min, wall-clock budget of both training stages
   max_train_minutes: 10.0
