@@ -166,3 +166,16 @@ def test_cli_eval_traj_kitti_length_mismatch_is_an_error(tmp_path, traj_dir, cap
     code = main(["eval", "traj", str(short), str(traj_dir / "KITTI_00_gt.txt"), "--format", "kitti"])
     assert code == 2
     assert "differ in length" in capsys.readouterr().err
+
+
+def test_tum_stamps_round_trip_to_the_nanosecond(tmp_path):
+    import numpy as np
+
+    from rugslam.io.poses import read_tum, write_tum
+    from rugslam.types import Trajectory
+
+    stamps = np.array([1_700_000_000_005_000_000, 1_700_000_000_104_999_999, 3], dtype=np.int64)
+    traj = Trajectory(stamps, np.tile(np.eye(4), (3, 1, 1)))
+    write_tum(tmp_path / "t.txt", traj)
+    assert "1700000000.005000000 " in (tmp_path / "t.txt").read_text()
+    assert np.array_equal(read_tum(tmp_path / "t.txt").stamps_ns, stamps)

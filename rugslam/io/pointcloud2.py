@@ -118,7 +118,12 @@ def array_to_pointcloud2(
             raise BagError(f"field {name!r} has type {base}, which PointCloud2 cannot hold")
         fields.append(PointField(name=name, offset=int(offset), datatype=code, count=count))
     dtype = _native(arr.dtype).newbyteorder(">" if is_bigendian else "<")
-    data = np.frombuffer(arr.astype(dtype).tobytes(), np.uint8)
+    # Copy field by field into zeroed memory: astype() would leave padding bytes uninitialised,
+    # and identical clouds must serialise to identical bytes (deterministic bags).
+    packed = np.zeros(arr.shape, dtype)
+    for name in arr.dtype.names:
+        packed[name] = arr[name]
+    data = np.frombuffer(packed.tobytes(), np.uint8)
     if is_dense is None:
         is_dense = all(
             np.isfinite(arr[n]).all() for n in arr.dtype.names if arr.dtype.fields[n][0].base.kind == "f"

@@ -12,6 +12,7 @@ files carry no time, so reading one yields stamps 0, 1, 2, ... ns (frame indices
 
 from __future__ import annotations
 
+from decimal import ROUND_HALF_EVEN, Decimal
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from rugslam.errors import RugslamError
 from rugslam.io.files import atomic_write_text
-from rugslam.types import Trajectory, ns_to_s, s_to_ns
+from rugslam.types import NS_PER_S, Trajectory
 
 FORMATS = ("tum", "kitti")
 
@@ -28,11 +29,13 @@ class PoseFileError(RugslamError):
     """A pose file is missing or malformed."""
 
 
-def _rows(path: Path, width: int, what: str) -> np.ndarray:
-    """Numeric rows of a whitespace (or comma) separated file, skipping blanks and # comments."""
+def _rows(path: Path, width: int, what: str) -> tuple[np.ndarray, list[str]]:
+    """Numeric rows of a whitespace (or comma) separated file, skipping blanks and # comments,
+    and the first field of each row as written (for exact timestamps)."""
     if not path.is_file():
         raise PoseFileError(f"pose file not found: {path}")
     rows: list[list[float]] = []
+    firsts: list[str] = []
     for number, line in enumerate(path.read_text().splitlines(), start=1):
         text = line.split("#", 1)[0].replace(",", " ").strip()
         if not text:
@@ -44,6 +47,7 @@ def _rows(path: Path, width: int, what: str) -> np.ndarray:
             )
         try:
             rows.append([float(f) for f in fields])
+            firsts.append(fields[0])
         except ValueError as exc:
             raise PoseFileError(f"{path}:{number}: not a number ({exc})") from exc
     if not rows:
@@ -51,7 +55,12 @@ def _rows(path: Path, width: int, what: str) -> np.ndarray:
     data = np.asarray(rows, dtype=np.float64)
     if not np.all(np.isfinite(data)):
         raise PoseFileError(f"{path}: contains NaN or infinite values")
-    return data
+    return data, firsts
+
+
+def _stamp_ns(text: str) -> int:
+    """Decimal seconds to integer nanoseconds exactly (a float64 loses ~1e-7 s at epoch times)."""
+    return int((Decimal(text) * NS_PER_S).to_integral_value(ROUND_HALF_EVEN))
 
 
 def _poses_from(rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
@@ -64,18 +73,19 @@ def _poses_from(rotations: np.ndarray, translations: np.ndarray) -> np.ndarray:
 def read_tum(path: str | Path) -> Trajectory:
     """Read a TUM file; quaternions are normalised (files carry rounded values)."""
     path = Path(path)
-    data = _rows(path, 8, "timestamp tx ty tz qx qy qz qw")
+    data, stamps = _rows(path, 8, "timestamp tx ty tz qx qy qz qw")
     quats = data[:, 4:8]
     norms = np.linalg.norm(quats, axis=1)
     if np.any(norms < 1e-6):
         raise PoseFileError(f"{path}: zero-length quaternion")
     rotations = Rotation.from_quat(quats / norms[:, None]).as_matrix()  # scipy order: x y z w
-    return Trajectory(s_to_ns(data[:, 0]), _poses_from(rotations, data[:, 1:4]))
+    stamps_ns = np.array([_stamp_ns(text) for text in stamps], dtype=np.int64)
+    return Trajectory(stamps_ns, _poses_from(rotations, data[:, 1:4]))
 
 
 def read_kitti(path: str | Path) -> Trajectory:
     """Read a KITTI file; stamps are the frame indices (0, 1, 2, ... ns)."""
-    data = _rows(Path(path), 12, "3x4 pose, row-major")
+    data, _ = _rows(Path(path), 12, "3x4 pose, row-major")
     poses = np.tile(np.eye(4), (len(data), 1, 1))
     poses[:, :3, :] = data.reshape(-1, 3, 4)
     return Trajectory(np.arange(len(data), dtype=np.int64), poses)
@@ -90,13 +100,19 @@ def read_poses(path: str | Path, fmt: str) -> Trajectory:
     raise PoseFileError(f"unknown pose format {fmt!r} (expected one of {', '.join(FORMATS)})")
 
 
+def _format_stamp(stamp_ns: int) -> str:
+    """Integer nanoseconds as exact decimal seconds (float seconds would round at 1e-7 s)."""
+    sign = "-" if stamp_ns < 0 else ""
+    seconds, nanos = divmod(abs(stamp_ns), NS_PER_S)
+    return f"{sign}{seconds}.{nanos:09d}"
+
+
 def format_tum(trajectory: Trajectory) -> str:
     """TUM text: stamps with nanosecond precision, quaternions with w last."""
     quats = Rotation.from_matrix(trajectory.poses[:, :3, :3]).as_quat()
-    stamps = ns_to_s(np.asarray(trajectory.stamps_ns, dtype=np.int64))
     lines = [
-        f"{s:.9f} " + " ".join(f"{v:.9f}" for v in (*T[:3, 3], *q))
-        for s, T, q in zip(stamps, trajectory.poses, quats, strict=True)
+        _format_stamp(int(ns)) + " " + " ".join(f"{v:.9f}" for v in (*T[:3, 3], *q))
+        for ns, T, q in zip(trajectory.stamps_ns, trajectory.poses, quats, strict=True)
     ]
     return "# timestamp tx ty tz qx qy qz qw\n" + "\n".join(lines) + "\n"
 
