@@ -211,18 +211,22 @@ def test_same_seed_same_run_other_seed_other_run(tmp_path):
         runs.append((_decoded(tmp_path / name / "bag"), _ground_truth(tmp_path / name)))
     (bag_a, gt_a), (bag_b, gt_b), (bag_c, gt_c) = runs
     assert bag_a == bag_b and gt_a == gt_b
+    files_a = sorted(p for p in (tmp_path / "a" / "bag").iterdir())
+    assert [p.read_bytes() for p in files_a] == [  # byte for byte, padding included
+        (tmp_path / "b" / "bag" / p.name).read_bytes() for p in files_a
+    ]
     assert bag_a != bag_c
     assert gt_a["lidar_poses_tum.txt"] != gt_c["lidar_poses_tum.txt"]
 
 
-def test_interrupted_run_leaves_no_final_files(tmp_path, monkeypatch):
+def test_failed_run_leaves_no_final_files(tmp_path, monkeypatch):
     calls = {"n": 0}
     original = record_module._labels
 
     def failing(sim, scan):
         calls["n"] += 1
         if calls["n"] == 3:
-            raise KeyboardInterrupt
+            raise KeyboardInterrupt  # a hard abort (second Ctrl-C) or any exception
         return original(sim, scan)
 
     monkeypatch.setattr(record_module, "_labels", failing)
@@ -230,6 +234,32 @@ def test_interrupted_run_leaves_no_final_files(tmp_path, monkeypatch):
         record(tiny_scenario(duration_s=0.5), tmp_path / "out", progress=False)
     assert not (tmp_path / "out" / "bag").exists() and not (tmp_path / "out" / "ground_truth").exists()
     assert not [p for p in (tmp_path / "out").rglob("*") if p.is_file()]
+
+
+def test_ctrl_c_keeps_a_consistent_prefix(tmp_path, monkeypatch):
+    """The first Ctrl-C finishes the sweep in progress; bag and ground truth agree on it."""
+    import os
+    import signal
+
+    calls = {"n": 0}
+    original = record_module._labels
+
+    def interrupting(sim, scan):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+        return original(sim, scan)
+
+    monkeypatch.setattr(record_module, "_labels", interrupting)
+    summary = record(tiny_scenario(duration_s=0.6), tmp_path / "out", progress=False)
+    assert summary.interrupted and summary.sweeps == 3
+    gt = tmp_path / "out" / "ground_truth"
+    assert len(sorted((gt / "labels").glob("*.label"))) == 3
+    assert len(read_tum(gt / "lidar_poses_tum.txt")) == 3
+    with open_bag(tmp_path / "out" / "bag") as reader:
+        assert reader.topics()["/lidar/points"].count == 3
+        imu_count = reader.topics()["/imu/data"].count
+    assert imu_count == len(read_tum(gt / "imu_poses_tum.txt"))
 
 
 def test_cli_sim_demo_and_bad_name(tmp_path, capsys):

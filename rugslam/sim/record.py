@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from rugslam.interrupt import StopRequest, graceful_interrupt
 from rugslam.io.bag_writer import BagWriter
 from rugslam.io.files import atomic_path
 from rugslam.io.poses import format_tum
@@ -56,6 +57,7 @@ class RecordSummary:
     bag: Path
     build_s: float  # wall time to build the world
     wall_s: float  # wall time of the whole run
+    interrupted: bool = False  # stopped early by Ctrl-C; outputs hold the sweeps done
 
     @property
     def sweeps_per_s(self) -> float:
@@ -74,6 +76,7 @@ class RecordSummary:
                 f"  bag:          {self.bag}",
                 f"  ground truth: {self.output / 'ground_truth'}",
             ]
+            + (["  interrupted: the outputs hold the sweeps simulated so far"] if self.interrupted else [])
         )
 
 
@@ -99,9 +102,15 @@ def record(
     out = Path(out_dir)
     bag_path = out / "bag" / f"{scenario.name}.bag" if fmt == "ros1" else out / "bag"
 
-    with atomic_path(out / "ground_truth") as gt, BagWriter(bag_path, fmt) as bag:
+    with (
+        graceful_interrupt() as stop,
+        atomic_path(out / "ground_truth") as gt,
+        BagWriter(bag_path, fmt) as bag,
+    ):
         (gt / "labels").mkdir(parents=True)
-        counts = _record_into(sim, bag, gt, progress)
+        counts = _record_into(sim, bag, gt, progress, stop)
+        # scenario.yaml stays the scenario that was asked for: an interrupted run is a prefix
+        # of the run it reproduces.
         gt.joinpath("classes.yaml").write_text(groundtruth.classes_yaml())
         gt.joinpath("scenario.yaml").write_text(scenario_yaml(scenario))
 
@@ -109,7 +118,7 @@ def record(
         scenario=scenario.name,
         seed=scenario.seed,
         duration_s=scenario.duration_s,
-        sweeps=sim.n_sweeps,
+        sweeps=counts["sweeps"],
         images=counts["images"],
         imu_samples=counts["imu"],
         points=counts["points"],
@@ -119,11 +128,18 @@ def record(
         bag=bag_path,
         build_s=build_s,
         wall_s=time.perf_counter() - started,
+        interrupted=stop.requested,
     )
 
 
-def _record_into(sim: Simulation, bag: BagWriter, gt: Path, progress: bool) -> dict[str, int]:
-    """Write every message and the ground truth files (into the temporary folder ``gt``)."""
+def _record_into(
+    sim: Simulation, bag: BagWriter, gt: Path, progress: bool, stop: StopRequest
+) -> dict[str, int]:
+    """Write every message and the ground truth files (into the temporary folder ``gt``).
+
+    A stop request ends the recording after the sweep in progress: bag and ground truth then
+    hold the same sweeps, and the IMU runs up to the next sweep's start.
+    """
     spec = sim.scenario.sensors
     rig = sim.rig
     bag.write_tf_static(rig.static_transforms(), sim.stamp_ns(0.0))
@@ -142,9 +158,11 @@ def _record_into(sim: Simulation, bag: BagWriter, gt: Path, progress: bool) -> d
     centres, yaws = sim.actors.boxes(sweep_t)
 
     rows: list[str] = [groundtruth.OBJECTS_HEADER]
-    counts = {"images": 0, "points": 0, "imu": len(imu)}
+    counts = {"images": 0, "points": 0, "imu": 0, "sweeps": 0}
     next_imu = 0
     for k in tqdm(range(sim.n_sweeps), desc=f"sim {sim.scenario.name}", unit="sweep", disable=not progress):
+        if stop.requested:
+            break
         t, stamp = float(sweep_t[k]), int(sweep_stamps[k])
         scan = sim.lidar.scan(
             sim.world, sim.actors, sim.robot, t, stamp, stream(sim.scenario.seed, "lidar", k)
@@ -171,15 +189,18 @@ def _record_into(sim: Simulation, bag: BagWriter, gt: Path, progress: bool) -> d
         if end > next_imu:
             bag.write_imu(IMU_TOPIC, _slice(imu, next_imu, end))
             next_imu = end
+        counts["imu"] = next_imu
 
         labels = _labels(sim, scan)
         labels.astype("<u4").tofile(gt / "labels" / f"{k:06d}.label")
         rows += _object_rows(sim, k, stamp, scan, rendering, centres[k], yaws[k])
         counts["points"] += len(scan.sweep)
+        counts["sweeps"] = k + 1
 
-    lidar_poses = base_poses @ rig.T_base_lidar
-    gt.joinpath("lidar_poses_tum.txt").write_text(format_tum(Trajectory(sweep_stamps, lidar_poses)))
-    gt.joinpath("imu_poses_tum.txt").write_text(format_tum(Trajectory(imu_stamps, imu_poses)))
+    n, m = counts["sweeps"], counts["imu"]
+    lidar_poses = base_poses[:n] @ rig.T_base_lidar
+    gt.joinpath("lidar_poses_tum.txt").write_text(format_tum(Trajectory(sweep_stamps[:n], lidar_poses)))
+    gt.joinpath("imu_poses_tum.txt").write_text(format_tum(Trajectory(imu_stamps[:m], imu_poses[:m])))
     gt.joinpath("objects.csv").write_text("\n".join(rows) + "\n")
     return counts
 
