@@ -30,8 +30,9 @@ demo: $(STAMP)
 	$(BIN)/rugslam sim demo -o $(OUT)/demo
 	$(BIN)/rugslam inspect $(OUT)/demo/bag
 
+# make bench [BENCH="sim tracking"]: all benchmarks, or the ones named
 bench: $(STAMP)
-	$(BIN)/python tools/bench.py
+	$(BIN)/python tools/bench.py $(BENCH)
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache
