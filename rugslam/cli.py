@@ -48,7 +48,7 @@ def _sim(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     print(summary.format())
-    return 0
+    return 130 if summary.interrupted else 0
 
 
 def _map(args: argparse.Namespace) -> int:
