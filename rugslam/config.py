@@ -13,10 +13,10 @@ Each stage owns one section (one model below). Add a parameter by adding a field
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from rugslam.errors import ConfigError
 
@@ -56,8 +56,19 @@ class PredictionConfig(Section):
     future_steps: int = Field(40, ge=1, description="frames predicted")
     hz: float = Field(10.0, gt=0, description="Hz, track sampling rate the model is trained at")
     num_candidates: int = Field(5, ge=1, description="K, memories read per track = candidate futures")
+    selection_rule: Literal["blend", "nearest"] = Field(
+        "blend",
+        description="how the Kalman rollout picks the future: nearest candidate (the paper) or the blend "
+        "fitted on held-out tracks (unitless choice)",
+    )
     selection_horizon_s: float = Field(
-        1.0, gt=0, description="s, the Kalman rollout over which the nearest candidate is selected"
+        1.0, gt=0, description="s, the Kalman rollout the candidates are compared with"
+    )
+    selection_min_steps: int = Field(
+        3, ge=1, description="frames the comparison covers at least (1 s is only 2 frames at 2.5 Hz)"
+    )
+    validation_fraction: float = Field(
+        0.15, ge=0, lt=1, description="share of tracks held out to fit the selection blend (unitless)"
     )
     rotate_to_heading: bool = Field(True, description="normalise each history to heading along +x (bool)")
     kf_accel_std_mps2: float = Field(
@@ -70,6 +81,9 @@ class PredictionConfig(Section):
     lsf_degree: int = Field(2, ge=1, description="degree of the least-squares polynomial baseline (in time)")
     conv_channels: int = Field(16, ge=1, description="channels of the encoders' 1D convolution")
     feature_size: int = Field(48, ge=1, description="size of a past or future feature (encoder GRU state)")
+    decoder_max_steps: int = Field(
+        12, ge=1, description="GRU steps of the decoder at most; longer futures emit several frames a step"
+    )
     residual_to_cv: bool = Field(
         True, description="encode futures relative to the constant-velocity extrapolation (bool)"
     )
@@ -77,7 +91,7 @@ class PredictionConfig(Section):
         0.3, ge=0, lt=1, description="probability a future feature is zeroed in stage 1 (unitless)"
     )
     batch_size: int = Field(64, ge=1, description="windows per autoencoder training step")
-    learning_rate: float = Field(1e-3, gt=0, description="Adam step size of both stages (unitless)")
+    learning_rate: float = Field(1e-3, gt=0, description="Adam step size of the autoencoder (unitless)")
     stage1_epochs: int = Field(40, ge=1, description="autoencoder epochs (stopped early by the time budget)")
     stage2_epochs: int = Field(3, ge=1, description="memory-controller epochs, memory refilled each epoch")
     write_tolerance_mps: float = Field(
@@ -110,7 +124,12 @@ class SlamConfig(Section):
     keyframe_angle_rad: float = Field(0.2, gt=0, description="rad, rotation that makes a new keyframe")
     # registration (small_gicp) and the local map
     registration_method: str = Field("gicp", pattern="^(gicp|vgicp)$", description="gicp or vgicp (unitless)")
-    registration_voxel_m: float = Field(0.25, gt=0, description="m, voxel size the sweep is downsampled to")
+    registration_voxel_m: float = Field(
+        0.25, gt=0, description="m, voxel size the sweep (and the odometry's local map) is downsampled to"
+    )
+    source_voxel_m: float = Field(
+        0.5, gt=0, description="m, voxel size the odometry downsamples each sweep to before registering it"
+    )
     registration_neighbors: int = Field(10, ge=5, description="points per local covariance estimate (count)")
     registration_max_iterations: int = Field(30, ge=1, description="Gauss-Newton iterations at most (count)")
     map_voxel_m: float = Field(0.5, gt=0, description="m, voxel size of the hashed local map")
@@ -138,22 +157,29 @@ class SlamConfig(Section):
     )
     initial_rp_sigma_rad: float = Field(0.05, gt=0, description="rad, prior std of the first roll and pitch")
     initial_velocity_sigma_mps: float = Field(0.5, gt=0, description="m/s, prior std of the first velocity")
-    imu_max_gap_s: float = Field(0.05, gt=0, description="s, longer IMU gaps are bridged (held) with a warning")
-    require_imu: bool = Field(False, description="refuse a bag without IMU instead of running lidar-only (bool)")
+    imu_max_gap_s: float = Field(
+        0.05, gt=0, description="s, longer IMU gaps are bridged (held) with a warning"
+    )
+    require_imu: bool = Field(
+        False, description="refuse a bag without IMU instead of running lidar-only (bool)"
+    )
+    deskew: bool = Field(True, description="motion-compensate each sweep with the IMU (bool; off to compare)")
+    map_rebuild_m: float = Field(
+        0.02, ge=0, description="m, the local map is rebuilt when the graph moves its keyframes this much"
+    )
     map_export_voxel_m: float = Field(0.2, gt=0, description="m, voxel size of the exported map.pcd")
 
 
-class TrackingConfig(Section):
-    """3D multi-object tracking: the paper's lidar-camera fusion tracker and the AB3DMOT baseline.
+class ClassTrackingConfig(Section):
+    """Tracking parameters of one object class (an entry of ``TrackingConfig.classes``).
 
     Gates are the paper's theta = a * |v_xy| + b, |v_xy| the track's ground-plane speed (m/s).
-    Defaults are reasoned for 10 Hz data without ego-motion compensation (see
-    tools/bench_tracking.py): the 3D gate covers detector noise (~0.3 m) plus the drift of a far
-    object while the ego vehicle turns (~1 m per frame at 30 m); the pixel gates cover the
-    offset between a projected 3D centre and a 2D box centre plus that error seen at 10 m.
+    The generic values are reasoned for 10 Hz data without ego-motion compensation: the 3D gate
+    covers detector noise (~0.3 m) plus the drift of a far object while the ego vehicle turns
+    (~1 m per frame at 30 m); the pixel gates cover the offset between a projected 3D centre
+    and a 2D box centre plus that error seen at 10 m.
     """
 
-    frame_period_s: float = Field(0.1, gt=0, description="s, time between frames when detections carry none")
     gate_3d_a_s: float = Field(0.1, ge=0, description="s, 3D gate (P_pre vs P_L) widening per m/s of speed")
     gate_3d_b_m: float = Field(2.0, gt=0, description="m, 3D gate (P_pre vs P_L) at standstill")
     gate_pre_img_a_px_s_per_m: float = Field(
@@ -169,6 +195,88 @@ class TrackingConfig(Section):
     )
     min_hits: int = Field(3, ge=1, description="consecutive measured frames confirming a track (count)")
     max_coast: int = Field(5, ge=1, description="consecutive unsupported frames that delete a track (death)")
+    ab3dmot_threshold: float = Field(-0.2, description="AB3DMOT minimum affinity (IoU or GIoU) of a match")
+    ab3dmot_min_hits: int = Field(3, ge=1, description="AB3DMOT min_hits (count)")
+    ab3dmot_max_age: int = Field(2, ge=1, description="AB3DMOT max_age (frames)")
+
+
+def _default_class_params() -> dict[str, ClassTrackingConfig]:
+    # car / pedestrian: leave-one-sequence-out on the 10 KITTI sequences (tools/bench_tracking.py
+    # --cv) chose these in all 10 folds; the AB3DMOT values are the ones its paper publishes for
+    # KITTI with PointRCNN. person / trolley: chosen on sim03..sim07 (tools/bench_tracking_sim.py).
+    return {
+        "default": ClassTrackingConfig(),
+        "car": ClassTrackingConfig(gate_3d_b_m=3.0, lidar_birth_min_score=4.0),
+        "pedestrian": ClassTrackingConfig(
+            gate_3d_b_m=1.0, ab3dmot_threshold=-0.4, ab3dmot_min_hits=1, ab3dmot_max_age=4
+        ),
+        # the simulator's classes: gates and AB3DMOT's threshold / max_age chosen on sim03..sim07
+        # (tools/bench_tracking_sim.py); AB3DMOT's min_hits as published (people 1, vehicles 3)
+        "person": ClassTrackingConfig(
+            gate_3d_b_m=3.0,
+            gate_lidar_img_b_px=10.0,
+            ab3dmot_threshold=-0.6,
+            ab3dmot_min_hits=1,
+            ab3dmot_max_age=4,
+        ),
+        "trolley": ClassTrackingConfig(
+            gate_3d_b_m=3.0, gate_lidar_img_b_px=10.0, ab3dmot_threshold=-0.6, ab3dmot_max_age=4
+        ),
+    }
+
+
+class SimDetectorConfig(Section):
+    """A detector simulated from the simulator's ground truth, lidar and image separately (seeded).
+
+    An object with n lidar points is missed with probability
+    1 - (1 - lidar_miss_rate) * (1 - exp(-n / lidar_miss_points)), never detected when n = 0;
+    an object the image does not show has no image detection. Zero everywhere = the truth.
+    """
+
+    seed: int = Field(0, ge=0, description="random seed of misses, false positives and noise")
+    lidar_miss_rate: float = Field(
+        0.05, ge=0, le=1, description="unitless, chance a well-seen object has no lidar detection"
+    )
+    lidar_miss_points: float = Field(
+        10.0, ge=0, description="points, scale of the extra miss chance exp(-points / this) (0 = none)"
+    )
+    lidar_false_positives: float = Field(
+        0.3, ge=0, description="per frame, mean (Poisson) number of false lidar boxes"
+    )
+    lidar_false_positive_range_m: float = Field(
+        30.0, gt=0, description="m, false lidar boxes lie uniformly within this ground range"
+    )
+    lidar_position_std_m: float = Field(0.1, ge=0, description="m, std of the box centre noise per axis")
+    lidar_yaw_std_rad: float = Field(0.1, ge=0, description="rad, std of the box heading noise")
+    lidar_class_confusion: float = Field(
+        0.05, ge=0, le=1, description="unitless, chance a lidar box carries another dynamic class"
+    )
+    image_miss_rate: float = Field(
+        0.1, ge=0, le=1, description="unitless, chance a visible object has no image detection"
+    )
+    image_false_positives: float = Field(
+        0.3, ge=0, description="per frame, mean (Poisson) number of false image boxes"
+    )
+    image_box_std_px: float = Field(3.0, ge=0, description="px, std of the noise on each image box edge")
+    image_class_confusion: float = Field(
+        0.05, ge=0, le=1, description="unitless, chance an image box carries another dynamic class"
+    )
+
+
+class TrackingConfig(Section):
+    """3D multi-object tracking: the paper's lidar-camera fusion tracker and the AB3DMOT baseline.
+
+    Gates, birth rule and lifecycle are per class (``classes``): a track uses the entry of its
+    voted class, a detection that of its class, anything else the ``default`` entry.
+    """
+
+    frame_period_s: float = Field(0.1, gt=0, description="s, time between frames when detections carry none")
+    classes: dict[str, ClassTrackingConfig] = Field(
+        default_factory=_default_class_params,
+        description="per-class gates, birth rule and lifecycle by lower-case class name, plus 'default'; "
+        "car and pedestrian from leave-one-sequence-out on KITTI (all 10 folds agree), "
+        "person and trolley chosen on sim03..sim07",
+    )
     init_pos_var_m2: float = Field(1.0, gt=0, description="m^2, initial position variance of a new track")
     init_vel_var_m2ps2: float = Field(100.0, gt=0, description="(m/s)^2, initial velocity variance")
     process_pos_var_m2ps: float = Field(0.1, gt=0, description="m^2 per s, position process noise")
@@ -178,14 +286,27 @@ class TrackingConfig(Section):
     image_width_px: int = Field(1242, gt=0, description="px, image width for clipping projected boxes")
     image_height_px: int = Field(375, gt=0, description="px, image height for clipping projected boxes")
     ab3dmot_metric: str = Field("giou_3d", pattern="^(giou_3d|iou_3d)$", description="AB3DMOT affinity")
-    ab3dmot_threshold_car: float = Field(-0.2, description="AB3DMOT min. car affinity (unitless)")
-    ab3dmot_threshold_pedestrian: float = Field(
-        -0.4, description="AB3DMOT minimum affinity for a pedestrian match (unitless)"
+    sim_detector: SimDetectorConfig = Field(
+        default_factory=SimDetectorConfig, description="simulated detections from sim ground truth"
     )
-    ab3dmot_min_hits_car: int = Field(3, ge=1, description="AB3DMOT car min_hits (count)")
-    ab3dmot_min_hits_pedestrian: int = Field(1, ge=1, description="AB3DMOT pedestrian min_hits (count)")
-    ab3dmot_max_age_car: int = Field(2, ge=1, description="AB3DMOT car max_age (frames)")
-    ab3dmot_max_age_pedestrian: int = Field(4, ge=1, description="AB3DMOT pedestrian max_age (frames)")
+
+    @field_validator("classes", mode="before")
+    @classmethod
+    def _overlay_class_defaults(cls, value: Any) -> Any:
+        """Given entries overlay the default ones key by key (a YAML naming only car keeps the rest)."""
+        if not isinstance(value, dict):
+            return value  # validation reports it
+        merged: dict[str, Any] = {k: v.model_dump() for k, v in _default_class_params().items()}
+        for name, entry in value.items():
+            key = str(name).lower()
+            entry = entry.model_dump() if isinstance(entry, BaseModel) else entry
+            merged[key] = {**merged.get(key, {}), **entry} if isinstance(entry, dict) else entry
+        return merged
+
+    def for_class(self, name: str) -> ClassTrackingConfig:
+        """The entry of a class name (case-insensitive), else the 'default' entry."""
+        entry = self.classes.get(name.lower()) or self.classes.get("default")
+        return entry if entry is not None else ClassTrackingConfig()
 
 
 class Config(Section):
@@ -250,6 +371,11 @@ def _render(model: BaseModel, indent: int, lines: list[str]) -> None:
         if isinstance(value, BaseModel):
             lines.append(f"{pad}{name}:")
             _render(value, indent + 1, lines)
+        elif isinstance(value, dict) and value and all(isinstance(v, BaseModel) for v in value.values()):
+            lines.append(f"{pad}{name}:")  # a mapping of sections: each entry rendered as one
+            for key, entry in value.items():
+                lines.append(f"{pad}  {key}:")
+                _render(entry, indent + 2, lines)
         else:
             dumped = value.model_dump() if isinstance(value, BaseModel) else value
             lines.append(f"{pad}{name}: {_scalar(dumped)}")

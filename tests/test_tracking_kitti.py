@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from rugslam.cli import main
-from rugslam.config import TrackingConfig
+from rugslam.config import TrackingConfig, load_config
 from rugslam.eval.kitti_tracking import KittiSequence, evaluate_class, load_sequences
 from rugslam.io import kitti_tracking as kt
-from rugslam.objects.tracking import FrameDetections, FusionTracker
+from rugslam.objects.tracking import Ab3dmotSettings, FrameDetections, FusionTracker
 from rugslam.objects.tracking.kitti import track_kitti
 
 
@@ -110,3 +110,30 @@ def test_track_and_eval_commands_on_a_real_sequence(shared_data, tmp_path, capsy
 def test_track_kitti_rejects_unknown_sequences(shared_data, tmp_path):
     with pytest.raises(kt.KittiFormatError, match="9999"):
         track_kitti(shared_data / "kitti_tracking", tmp_path, ["9999"])
+
+
+def test_per_class_gates_and_lifecycle_follow_the_track_class(tmp_path):
+    """car gate 3 m, pedestrian gate 1 m (the defaults): a 1.5 m jump is the same car, a new pedestrian."""
+    cfg = TrackingConfig()
+    names = {10: "car", 30: "pedestrian"}
+    for cid, tracks in ((10, 1), (30, 2)):
+        tracker = FusionTracker(cfg, None, names)
+        for k, x in enumerate((10.0, 11.5)):
+            box = np.array([[x, 0.0, 0.0, 0.0, 4.0, 2.0, 1.5]])
+            tracker.step(FrameDetections(k * 100_000_000, box, np.ones(1), np.full(1, cid)))
+        assert len(tracker.kf) == tracks
+    # per-class deletion: a class with max_coast 1 is gone after one unsupported frame
+    path = tmp_path / "c.yaml"
+    path.write_text("tracking:\n  classes:\n    car:\n      max_coast: 1\n")
+    quick = load_config(path).tracking
+    assert quick.for_class("Car").lidar_birth_min_score == 4.0  # the rest of the car entry is kept
+    assert quick.for_class("pedestrian").gate_3d_b_m == 1.0  # and the other entries too
+    assert quick.for_class("cyclist") == quick.classes["default"]
+    for cid, left in ((10, 0), (30, 1)):
+        tracker = FusionTracker(quick, None, names)
+        box = np.array([[10.0, 0.0, 0.0, 0.0, 4.0, 2.0, 1.5]])
+        tracker.step(FrameDetections(0, box, np.ones(1), np.full(1, cid)))
+        tracker.step(FrameDetections(100_000_000, np.zeros((0, 7)), np.zeros(0), np.zeros(0, np.int64)))
+        assert len(tracker.kf) == left
+    assert Ab3dmotSettings.for_class(cfg, "Pedestrian") == Ab3dmotSettings("giou_3d", -0.4, 1, 4)
+    assert Ab3dmotSettings.for_class(cfg, "Car") == Ab3dmotSettings("giou_3d", -0.2, 3, 2)

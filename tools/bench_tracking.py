@@ -6,12 +6,15 @@ Prints a markdown table (Car and Pedestrian; HOTA under TrackEval's 2D-box proto
 AMOTA / MOTA at 3D IoU 0.25 as AB3DMOT evaluates, devkit MOTA at 2D IoU 0.5) and the trackers'
 frames per second (tracker alone: detections already in memory, one core, no evaluation).
 
-Parameters. The defaults in TrackingConfig are reasoned, not fitted to these sequences (see
-its docstring): gates from detector noise and 10 Hz motion without ego-motion compensation,
-min_hits 3 and max_coast 5 from the paper. ``--cv`` checks two of them by leave-one-sequence-out
-cross-validation: for each sequence, the value of each parameter that maximises the summed
-3D-IoU MOTA counts of the other nine is applied to it, and the held-out results are summed; it
-prints the values chosen per fold, so a choice that depends on which sequence is held out shows.
+Parameters. The generic values (TrackingConfig.classes["default"]) are reasoned, not fitted
+(see ClassTrackingConfig's docstring): gates from detector noise and 10 Hz motion without
+ego-motion compensation, min_hits 3 and max_coast 5 from the paper. ``--cv`` chooses two of them
+per class by leave-one-sequence-out cross-validation: for each sequence, the grid value that
+maximises the summed 3D-IoU MOTA counts of the other nine is applied to it, and the held-out
+results are summed; it prints the values chosen per fold, so a choice that depends on which
+sequence is held out shows. All 10 folds chose the same values per class (car: gate_3d_b_m 3,
+lidar_birth_min_score 4; pedestrian: gate_3d_b_m 1, the paper's birth rule), and those are the
+``car`` and ``pedestrian`` entries of the defaults; ``--cv`` starts from the generic entry.
 """
 
 from __future__ import annotations
@@ -79,7 +82,8 @@ def cross_validate(data: Path, seqs, base: TrackingConfig) -> str:
     per_seq = {}  # combo -> seq -> cls -> KittiClear
     with TemporaryDirectory() as tmp:
         for combo in combos:
-            cfg = base.model_copy(update=dict(zip(names, combo, strict=True)))
+            entry = base.for_class("default").model_copy(update=dict(zip(names, combo, strict=True)))
+            cfg = base.model_copy(update={"classes": {"car": entry, "pedestrian": entry}})
             out = Path(tmp) / "cv"
             run(data, seqs, "rugslam", True, cfg, out)
             ev = load_sequences(data / "label_02", out, seqs)

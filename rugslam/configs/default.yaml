@@ -19,24 +19,133 @@ io:
 tracking:
   # s, time between frames when detections carry none
   frame_period_s: 0.1
-  # s, 3D gate (P_pre vs P_L) widening per m/s of speed
-  gate_3d_a_s: 0.1
-  # m, 3D gate (P_pre vs P_L) at standstill
-  gate_3d_b_m: 2.0
-  # px per m/s, image gate (p_pre vs p_img) widening per m/s of speed
-  gate_pre_img_a_px_s_per_m: 5.0
-  # px, image gate (p_pre vs p_img) at standstill
-  gate_pre_img_b_px: 60.0
-  # px per m/s, lidar-image gate (p_L vs p_img), speed of the track P_L matched
-  gate_lidar_img_a_px_s_per_m: 0.0
-  # px, lidar-image gate (p_L vs p_img)
-  gate_lidar_img_b_px: 40.0
-  # detector score above which lidar alone may start a track; null = the paper's rule
-  lidar_birth_min_score: null
-  # consecutive measured frames confirming a track (count)
-  min_hits: 3
-  # consecutive unsupported frames that delete a track (death)
-  max_coast: 5
+  # per-class gates, birth rule and lifecycle by lower-case class name, plus 'default'; car and pedestrian from leave-one-sequence-out on KITTI (all 10 folds agree), person and trolley chosen on sim03..sim07
+  classes:
+    default:
+      # s, 3D gate (P_pre vs P_L) widening per m/s of speed
+      gate_3d_a_s: 0.1
+      # m, 3D gate (P_pre vs P_L) at standstill
+      gate_3d_b_m: 2.0
+      # px per m/s, image gate (p_pre vs p_img) widening per m/s of speed
+      gate_pre_img_a_px_s_per_m: 5.0
+      # px, image gate (p_pre vs p_img) at standstill
+      gate_pre_img_b_px: 60.0
+      # px per m/s, lidar-image gate (p_L vs p_img), speed of the track P_L matched
+      gate_lidar_img_a_px_s_per_m: 0.0
+      # px, lidar-image gate (p_L vs p_img)
+      gate_lidar_img_b_px: 40.0
+      # detector score above which lidar alone may start a track; null = the paper's rule
+      lidar_birth_min_score: null
+      # consecutive measured frames confirming a track (count)
+      min_hits: 3
+      # consecutive unsupported frames that delete a track (death)
+      max_coast: 5
+      # AB3DMOT minimum affinity (IoU or GIoU) of a match
+      ab3dmot_threshold: -0.2
+      # AB3DMOT min_hits (count)
+      ab3dmot_min_hits: 3
+      # AB3DMOT max_age (frames)
+      ab3dmot_max_age: 2
+    car:
+      # s, 3D gate (P_pre vs P_L) widening per m/s of speed
+      gate_3d_a_s: 0.1
+      # m, 3D gate (P_pre vs P_L) at standstill
+      gate_3d_b_m: 3.0
+      # px per m/s, image gate (p_pre vs p_img) widening per m/s of speed
+      gate_pre_img_a_px_s_per_m: 5.0
+      # px, image gate (p_pre vs p_img) at standstill
+      gate_pre_img_b_px: 60.0
+      # px per m/s, lidar-image gate (p_L vs p_img), speed of the track P_L matched
+      gate_lidar_img_a_px_s_per_m: 0.0
+      # px, lidar-image gate (p_L vs p_img)
+      gate_lidar_img_b_px: 40.0
+      # detector score above which lidar alone may start a track; null = the paper's rule
+      lidar_birth_min_score: 4.0
+      # consecutive measured frames confirming a track (count)
+      min_hits: 3
+      # consecutive unsupported frames that delete a track (death)
+      max_coast: 5
+      # AB3DMOT minimum affinity (IoU or GIoU) of a match
+      ab3dmot_threshold: -0.2
+      # AB3DMOT min_hits (count)
+      ab3dmot_min_hits: 3
+      # AB3DMOT max_age (frames)
+      ab3dmot_max_age: 2
+    pedestrian:
+      # s, 3D gate (P_pre vs P_L) widening per m/s of speed
+      gate_3d_a_s: 0.1
+      # m, 3D gate (P_pre vs P_L) at standstill
+      gate_3d_b_m: 1.0
+      # px per m/s, image gate (p_pre vs p_img) widening per m/s of speed
+      gate_pre_img_a_px_s_per_m: 5.0
+      # px, image gate (p_pre vs p_img) at standstill
+      gate_pre_img_b_px: 60.0
+      # px per m/s, lidar-image gate (p_L vs p_img), speed of the track P_L matched
+      gate_lidar_img_a_px_s_per_m: 0.0
+      # px, lidar-image gate (p_L vs p_img)
+      gate_lidar_img_b_px: 40.0
+      # detector score above which lidar alone may start a track; null = the paper's rule
+      lidar_birth_min_score: null
+      # consecutive measured frames confirming a track (count)
+      min_hits: 3
+      # consecutive unsupported frames that delete a track (death)
+      max_coast: 5
+      # AB3DMOT minimum affinity (IoU or GIoU) of a match
+      ab3dmot_threshold: -0.4
+      # AB3DMOT min_hits (count)
+      ab3dmot_min_hits: 1
+      # AB3DMOT max_age (frames)
+      ab3dmot_max_age: 4
+    person:
+      # s, 3D gate (P_pre vs P_L) widening per m/s of speed
+      gate_3d_a_s: 0.1
+      # m, 3D gate (P_pre vs P_L) at standstill
+      gate_3d_b_m: 3.0
+      # px per m/s, image gate (p_pre vs p_img) widening per m/s of speed
+      gate_pre_img_a_px_s_per_m: 5.0
+      # px, image gate (p_pre vs p_img) at standstill
+      gate_pre_img_b_px: 60.0
+      # px per m/s, lidar-image gate (p_L vs p_img), speed of the track P_L matched
+      gate_lidar_img_a_px_s_per_m: 0.0
+      # px, lidar-image gate (p_L vs p_img)
+      gate_lidar_img_b_px: 10.0
+      # detector score above which lidar alone may start a track; null = the paper's rule
+      lidar_birth_min_score: null
+      # consecutive measured frames confirming a track (count)
+      min_hits: 3
+      # consecutive unsupported frames that delete a track (death)
+      max_coast: 5
+      # AB3DMOT minimum affinity (IoU or GIoU) of a match
+      ab3dmot_threshold: -0.6
+      # AB3DMOT min_hits (count)
+      ab3dmot_min_hits: 1
+      # AB3DMOT max_age (frames)
+      ab3dmot_max_age: 4
+    trolley:
+      # s, 3D gate (P_pre vs P_L) widening per m/s of speed
+      gate_3d_a_s: 0.1
+      # m, 3D gate (P_pre vs P_L) at standstill
+      gate_3d_b_m: 3.0
+      # px per m/s, image gate (p_pre vs p_img) widening per m/s of speed
+      gate_pre_img_a_px_s_per_m: 5.0
+      # px, image gate (p_pre vs p_img) at standstill
+      gate_pre_img_b_px: 60.0
+      # px per m/s, lidar-image gate (p_L vs p_img), speed of the track P_L matched
+      gate_lidar_img_a_px_s_per_m: 0.0
+      # px, lidar-image gate (p_L vs p_img)
+      gate_lidar_img_b_px: 10.0
+      # detector score above which lidar alone may start a track; null = the paper's rule
+      lidar_birth_min_score: null
+      # consecutive measured frames confirming a track (count)
+      min_hits: 3
+      # consecutive unsupported frames that delete a track (death)
+      max_coast: 5
+      # AB3DMOT minimum affinity (IoU or GIoU) of a match
+      ab3dmot_threshold: -0.6
+      # AB3DMOT min_hits (count)
+      ab3dmot_min_hits: 3
+      # AB3DMOT max_age (frames)
+      ab3dmot_max_age: 4
   # m^2, initial position variance of a new track
   init_pos_var_m2: 1.0
   # (m/s)^2, initial velocity variance
@@ -55,18 +164,32 @@ tracking:
   image_height_px: 375
   # AB3DMOT affinity
   ab3dmot_metric: giou_3d
-  # AB3DMOT min. car affinity (unitless)
-  ab3dmot_threshold_car: -0.2
-  # AB3DMOT minimum affinity for a pedestrian match (unitless)
-  ab3dmot_threshold_pedestrian: -0.4
-  # AB3DMOT car min_hits (count)
-  ab3dmot_min_hits_car: 3
-  # AB3DMOT pedestrian min_hits (count)
-  ab3dmot_min_hits_pedestrian: 1
-  # AB3DMOT car max_age (frames)
-  ab3dmot_max_age_car: 2
-  # AB3DMOT pedestrian max_age (frames)
-  ab3dmot_max_age_pedestrian: 4
+  # simulated detections from sim ground truth
+  sim_detector:
+    # random seed of misses, false positives and noise
+    seed: 0
+    # unitless, chance a well-seen object has no lidar detection
+    lidar_miss_rate: 0.05
+    # points, scale of the extra miss chance exp(-points / this) (0 = none)
+    lidar_miss_points: 10.0
+    # per frame, mean (Poisson) number of false lidar boxes
+    lidar_false_positives: 0.3
+    # m, false lidar boxes lie uniformly within this ground range
+    lidar_false_positive_range_m: 30.0
+    # m, std of the box centre noise per axis
+    lidar_position_std_m: 0.1
+    # rad, std of the box heading noise
+    lidar_yaw_std_rad: 0.1
+    # unitless, chance a lidar box carries another dynamic class
+    lidar_class_confusion: 0.05
+    # unitless, chance a visible object has no image detection
+    image_miss_rate: 0.1
+    # per frame, mean (Poisson) number of false image boxes
+    image_false_positives: 0.3
+    # px, std of the noise on each image box edge
+    image_box_std_px: 3.0
+    # unitless, chance an image box carries another dynamic class
+    image_class_confusion: 0.05
 # LIO backbone: IMU, registration, graph
 slam:
   # m/s^2/sqrt(Hz), accel. white noise
@@ -91,8 +214,10 @@ slam:
   keyframe_angle_rad: 0.2
   # gicp or vgicp (unitless)
   registration_method: gicp
-  # m, voxel size the sweep is downsampled to
+  # m, voxel size the sweep (and the odometry's local map) is downsampled to
   registration_voxel_m: 0.25
+  # m, voxel size the odometry downsamples each sweep to before registering it
+  source_voxel_m: 0.5
   # points per local covariance estimate (count)
   registration_neighbors: 10
   # Gauss-Newton iterations at most (count)
@@ -135,6 +260,10 @@ slam:
   imu_max_gap_s: 0.05
   # refuse a bag without IMU instead of running lidar-only (bool)
   require_imu: false
+  # motion-compensate each sweep with the IMU (bool; off to compare)
+  deskew: true
+  # m, the local map is rebuilt when the graph moves its keyframes this much
+  map_rebuild_m: 0.02
   # m, voxel size of the exported map.pcd
   map_export_voxel_m: 0.2
 # trajectory prediction (MANTRA + Kalman filter)
@@ -171,7 +300,7 @@ prediction:
   future_dropout: 0.3
   # windows per autoencoder training step
   batch_size: 64
-  # Adam step size of both stages (unitless)
+  # Adam step size of the autoencoder (unitless)
   learning_rate: 0.001
   # autoencoder epochs (stopped early by the time budget)
   stage1_epochs: 40

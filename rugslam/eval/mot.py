@@ -214,7 +214,8 @@ def clear_mot(frames: Iterable[FrameDistances]) -> ClearMot:
         out.fn += len(frame.gt_ids) - n_match
         out.fp += len(frame.hyp_ids) - n_match
         out.idsw += m.switches
-        out.dist_sum += float(np.asarray(frame.dist).reshape(len(frame.gt_ids), -1)[m.rows, m.cols].sum())
+        dist = np.asarray(frame.dist).reshape(len(frame.gt_ids), len(frame.hyp_ids))  # -1 fails on 0 rows
+        out.dist_sum += float(dist[m.rows, m.cols].sum())
         if frame.gt_classes is not None and frame.hyp_classes is not None and n_match:
             gc = np.asarray(frame.gt_classes)[m.rows]
             hc = np.asarray(frame.hyp_classes)[m.cols]

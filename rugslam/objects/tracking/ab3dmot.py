@@ -10,7 +10,8 @@
   ``min_hits`` consecutive matches (or during the first ``min_hits`` frames) and only in frames
   where it was matched; ``max_age`` frames without a match delete it.
 - Per-class settings: the ones AB3DMOT publishes for KITTI with PointRCNN detections (GIoU;
-  car threshold -0.2, min_hits 3, max_age 2; pedestrian -0.4, 1, 4), in :class:`TrackingConfig`.
+  car threshold -0.2, min_hits 3, max_age 2; pedestrian -0.4, 1, 4), in ``TrackingConfig.classes``.
+  For other data sets (the simulator) one tracker runs per detected class, as AB3DMOT does.
 The filter noises are AB3DMOT's: initial variance 10 on the box and 10^4 on the velocity,
 process variance 1 on the box and 0.01 on the velocity, measurement variance 1.
 """
@@ -24,7 +25,14 @@ import numpy as np
 from rugslam.config import TrackingConfig
 from rugslam.objects.tracking import boxes as bx
 from rugslam.objects.tracking.association import gated_assignment
-from rugslam.objects.tracking.frames import FrameDetections, Projector, TrackReport, projected_box2d
+from rugslam.objects.tracking.frames import (
+    FrameDetections,
+    Projector,
+    TrackReport,
+    projected_box2d,
+    transform_boxes,
+    world_projector,
+)
 from rugslam.objects.tracking.kalman import KalmanBank
 from rugslam.objects.tracking.lifecycle import Lifecycle
 
@@ -38,15 +46,9 @@ class Ab3dmotSettings:
 
     @staticmethod
     def for_class(cfg: TrackingConfig, class_name: str) -> Ab3dmotSettings:
-        """KITTI car settings for vehicles, pedestrian settings for people."""
-        if class_name.lower() in {"pedestrian", "person", "person_sitting"}:
-            return Ab3dmotSettings(
-                cfg.ab3dmot_metric, cfg.ab3dmot_threshold_pedestrian, cfg.ab3dmot_min_hits_pedestrian,
-                cfg.ab3dmot_max_age_pedestrian,
-            )  # fmt: skip
-        return Ab3dmotSettings(
-            cfg.ab3dmot_metric, cfg.ab3dmot_threshold_car, cfg.ab3dmot_min_hits_car, cfg.ab3dmot_max_age_car
-        )
+        """The class's entry of ``cfg.classes`` (KITTI car and pedestrian: AB3DMOT's published values)."""
+        c = cfg.for_class(class_name)
+        return Ab3dmotSettings(cfg.ab3dmot_metric, c.ab3dmot_threshold, c.ab3dmot_min_hits, c.ab3dmot_max_age)
 
 
 def wrap(a: np.ndarray) -> np.ndarray:
@@ -66,11 +68,13 @@ class Ab3dmot:
         self.affinity = bx.giou_3d if settings.metric == "giou_3d" else bx.iou_3d
 
     def step(self, det: FrameDetections, T_world_sensor: np.ndarray | None = None) -> TrackReport:
-        del T_world_sensor  # KITTI boxes carry no ego-motion; AB3DMOT tracks in the sensor frame
+        """One frame; with ``T_world_sensor`` the boxes are tracked in the world frame."""
         self.kf.predict(1.0)
         self.kf.x[:, bx.YAW] = wrap(self.kf.x[:, bx.YAW])
         pred = self.kf.x[:, :7]
         boxes = np.asarray(det.boxes, float).reshape(-1, 7)
+        if T_world_sensor is not None:
+            boxes = transform_boxes(boxes, T_world_sensor)
         aff = self.affinity(pred, boxes)
         rows, cols = gated_assignment(-aff, -self.s.threshold)
 
@@ -101,8 +105,9 @@ class Ab3dmot:
         self.frame_index += 1
         out = self.kf.x[show, :7]
         b2 = np.full((len(out), 4), np.nan)
-        if self.project is not None:
-            b2 = projected_box2d(out, self.project, *self.image_size)
+        project = world_projector(self.project, T_world_sensor)
+        if project is not None:
+            b2 = projected_box2d(out, project, *self.image_size)
         return TrackReport(
             det.stamp_ns, self.life.ids[show], out, self.kf.velocity[show], self.life.score[show],
             self.life.classes()[show] if len(self.life) else np.zeros(0, np.int64), b2,

@@ -83,6 +83,18 @@ def transform_boxes(boxes: np.ndarray, T: np.ndarray) -> np.ndarray:
     return out
 
 
+def world_projector(project: Projector | None, T_world_sensor: np.ndarray | None) -> Projector | None:
+    """A sensor-frame projector made to take world-frame points (unchanged without a pose)."""
+    if project is None or T_world_sensor is None:
+        return project
+    T_sensor_world = np.linalg.inv(T_world_sensor)
+
+    def from_world(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return project(np.asarray(xyz, float) @ T_sensor_world[:3, :3].T + T_sensor_world[:3, 3])
+
+    return from_world
+
+
 def box_centres_2d(box2d: np.ndarray) -> np.ndarray:
     b = np.asarray(box2d, float).reshape(-1, 4)
     return np.column_stack([(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2])

@@ -25,11 +25,17 @@ Choices where the paper is silent (documented, configurable where it matters):
   instance alive. A lidar detection whose p_L falls outside the image is treated the same way;
 - optionally (``lidar_birth_min_score``, off by default) a confident lidar detection may start
   an instance without the image, for image detectors that miss much;
-- the class of an instance is the majority vote of the detections that measured it.
+- the class of an instance is the majority vote of the detections that measured it;
+- parameters are per class (``TrackingConfig.classes``): an instance's gates, ``min_hits`` and
+  ``max_coast`` are those of its voted class, a detection's birth rule and the b of its
+  p_L - p_img gate those of its own class. Association itself is class-agnostic, so a
+  detection of the wrong class still measures the instance it belongs to (and votes).
 Tracking runs in the world frame when the caller passes T_world_sensor, else in the sensor frame.
 """
 
 from __future__ import annotations
+
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -42,18 +48,53 @@ from rugslam.objects.tracking.frames import (
     box_centres_2d,
     projected_box2d,
     transform_boxes,
+    world_projector,
 )
 from rugslam.objects.tracking.kalman import KalmanBank
 from rugslam.objects.tracking.lifecycle import Lifecycle
-from rugslam.types import NS_PER_S
+from rugslam.types import NS_PER_S, SemanticClass
+
+#: Per-class parameters as array columns (an unset lidar_birth_min_score is +inf: never).
+PARAMS = (
+    "gate_3d_a_s",
+    "gate_3d_b_m",
+    "gate_pre_img_a_px_s_per_m",
+    "gate_pre_img_b_px",
+    "gate_lidar_img_a_px_s_per_m",
+    "gate_lidar_img_b_px",
+    "lidar_birth_min_score",
+    "min_hits",
+    "max_coast",
+)
+_COL = {name: k for k, name in enumerate(PARAMS)}
+
+
+def semantic_names(class_id: int) -> str:
+    """Lower-case SemanticClass name of an id, 'default' for ids outside it."""
+    try:
+        return SemanticClass(class_id).name.lower()
+    except ValueError:
+        return "default"
 
 
 class FusionTracker:
     """Track one class (or several, by vote) from lidar boxes, optionally fused with image boxes."""
 
-    def __init__(self, cfg: TrackingConfig, project: Projector | None = None) -> None:
-        """``project`` maps sensor-frame points to pixels; None = lidar-only operation."""
+    def __init__(
+        self,
+        cfg: TrackingConfig,
+        project: Projector | None = None,
+        class_names: Mapping[int, str] | None = None,
+    ) -> None:
+        """``project`` maps sensor-frame points to pixels; None = lidar-only operation.
+
+        ``class_names`` maps class ids to the names of ``cfg.classes`` (default: SemanticClass names).
+        """
         self.cfg, self.project_sensor = cfg, project
+        self.class_names = class_names
+        self._param_rows: dict[int, np.ndarray] = {}
+        self._param_keys = np.zeros(0, np.int64)
+        self._param_table = np.zeros((0, len(PARAMS)))
         self.kf = KalmanBank(
             3,
             3,
@@ -61,28 +102,34 @@ class FusionTracker:
             q=[cfg.process_pos_var_m2ps] * 3 + [cfg.process_vel_var_m2ps3] * 3,
             r=[cfg.meas_var_m2] * 3,
         )
-        self.life = Lifecycle(cfg.min_hits, cfg.max_coast)
+        default = cfg.for_class("default")
+        self.life = Lifecycle(default.min_hits, default.max_coast)
         self.shape = np.zeros((0, 4))  # yaw, l, w, h of the last measuring box
         self.frame_index = 0
         self.last_stamp_ns: int | None = None
 
     # -- helpers -------------------------------------------------------------------------
 
+    def params(self, class_ids: np.ndarray) -> np.ndarray:
+        """(N, len(PARAMS)) per-class parameters of class ids (columns named by PARAMS)."""
+        ids = np.asarray(class_ids, np.int64).reshape(-1)
+        new = set(ids.tolist()) - set(self._param_keys.tolist())
+        if new:  # first sight of a class: look its entry up once
+            for c in new:
+                name = self.class_names.get(c) if self.class_names is not None else semantic_names(c)
+                entry = self.cfg.for_class(name or "default")
+                values = [getattr(entry, k) for k in PARAMS]
+                self._param_rows[c] = np.array([np.inf if v is None else v for v in values], float)
+            self._param_keys = np.array(sorted(self._param_rows), np.int64)
+            self._param_table = np.array([self._param_rows[c] for c in self._param_keys.tolist()])
+        if len(ids) == 0:
+            return np.zeros((0, len(PARAMS)))
+        return self._param_table[np.searchsorted(self._param_keys, ids)]
+
     def _dt(self, stamp_ns: int) -> float:
         if self.last_stamp_ns is None or stamp_ns <= self.last_stamp_ns:
             return self.cfg.frame_period_s
         return (stamp_ns - self.last_stamp_ns) / NS_PER_S
-
-    def _projector(self, T_world_sensor: np.ndarray | None) -> Projector | None:
-        if self.project_sensor is None or T_world_sensor is None:
-            return self.project_sensor
-        T_sensor_world = np.linalg.inv(T_world_sensor)
-        project = self.project_sensor
-
-        def from_world(xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            return project(np.asarray(xyz, float) @ T_sensor_world[:3, :3].T + T_sensor_world[:3, 3])
-
-        return from_world
 
     def _image_points(self, boxes: np.ndarray, project: Projector) -> tuple[np.ndarray, np.ndarray]:
         """Centres of the boxes' clipped image boxes, and whether each box is seen at all."""
@@ -95,22 +142,23 @@ class FusionTracker:
 
     def step(self, det: FrameDetections, T_world_sensor: np.ndarray | None = None) -> TrackReport:
         """Advance by one frame; returns the tracks reported in it."""
-        cfg = self.cfg
         dt = self._dt(det.stamp_ns)
         self.last_stamp_ns = det.stamp_ns
         boxes = det.boxes if T_world_sensor is None else transform_boxes(det.boxes, T_world_sensor)
-        project = self._projector(T_world_sensor)
+        project = world_projector(self.project_sensor, T_world_sensor)
         use_image = project is not None and det.image_boxes is not None
 
         self.kf.predict(dt)
         n_trk, n_det = len(self.kf), len(boxes)
         P_pre, P_L = self.kf.x[:, :3], boxes[:, :3]
         speed = np.linalg.norm(self.kf.velocity[:, :2], axis=1)
+        trk_par = self.params(self.life.classes() if n_trk else np.zeros(0, np.int64))
+        det_par = self.params(det.classes)
 
         # pair P_pre - P_L (3D)
         a_rows, a_cols = gated_assignment(
             np.linalg.norm(P_pre[:, None] - P_L[None], axis=-1),
-            adaptive_gate(speed, cfg.gate_3d_a_s, cfg.gate_3d_b_m),
+            adaptive_gate(speed, trk_par[:, _COL["gate_3d_a_s"]], trk_par[:, _COL["gate_3d_b_m"]]),
         )
         det_track = np.full(n_det, -1)
         det_track[a_cols] = a_rows
@@ -127,13 +175,19 @@ class FusionTracker:
             lidar_in_image = l_ok
             # pair p_pre - p_img (px); instances behind the camera cannot match
             cost = np.where(pre_ok[:, None], pixel_distance(p_pre, p_img), np.inf)
-            gate = adaptive_gate(speed, cfg.gate_pre_img_a_px_s_per_m, cfg.gate_pre_img_b_px)
+            gate = adaptive_gate(
+                speed, trk_par[:, _COL["gate_pre_img_a_px_s_per_m"]], trk_par[:, _COL["gate_pre_img_b_px"]]
+            )
             b_rows, b_cols = gated_assignment(cost, gate)
             trk_img[b_rows] = b_cols
-            # pair p_L - p_img (px), gate from the speed of the instance P_L matched
+            # pair p_L - p_img (px), gate from the speed of the instance P_L matched, else zero
             det_speed = np.where(det_track >= 0, speed[np.maximum(det_track, 0)] if n_trk else 0.0, 0.0)
             cost = np.where(l_ok[:, None], pixel_distance(p_L, p_img), np.inf)
-            gate = adaptive_gate(det_speed, cfg.gate_lidar_img_a_px_s_per_m, cfg.gate_lidar_img_b_px)
+            gate = adaptive_gate(
+                det_speed,
+                det_par[:, _COL["gate_lidar_img_a_px_s_per_m"]],
+                det_par[:, _COL["gate_lidar_img_b_px"]],
+            )
             c_rows, c_cols = gated_assignment(cost, gate)
             det_img[c_rows] = c_cols
 
@@ -144,6 +198,9 @@ class FusionTracker:
         self.kf.update(a_rows, P_L[a_cols])
         self.shape[a_rows] = boxes[a_cols, 3:7]
         self.life.vote(a_rows, det.classes[a_cols], det.scores[a_cols])
+        if n_trk:  # limits of each instance's class after this frame's votes
+            par = self.params(self.life.classes())
+            self.life.set_limits(par[:, _COL["min_hits"]], par[:, _COL["max_coast"]])
         self.life.record(measured, supported)
         box2d = np.full((n_trk, 4), np.nan)
         has_img = trk_img >= 0
@@ -170,14 +227,16 @@ class FusionTracker:
                 else np.zeros(n_det, bool)
             )
             born = free & (fused | ~lidar_in_image)
-            if cfg.lidar_birth_min_score is not None:  # optional, not the paper's: confident lidar alone
-                born |= free & (det.scores >= cfg.lidar_birth_min_score)
+            # optional, not the paper's rule (off = +inf): a confident lidar detection alone
+            born |= free & (det.scores >= det_par[:, _COL["lidar_birth_min_score"]])
         else:
             born = free
         idx = np.flatnonzero(born)
         self.kf.add(P_L[idx])
         self.shape = np.vstack([self.shape, boxes[idx, 3:7]])
-        self.life.add(det.classes[idx], det.scores[idx])
+        self.life.add(
+            det.classes[idx], det.scores[idx], det_par[idx, _COL["min_hits"]], det_par[idx, _COL["max_coast"]]
+        )
         new_box2d = np.full((len(idx), 4), np.nan)
         if use_image and len(idx):
             with_img = det_img[idx] >= 0

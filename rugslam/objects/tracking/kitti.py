@@ -70,7 +70,8 @@ def load_sequence(data_dir: Path, seq: str, type_name: str, use_camera: bool) ->
 
 def make_tracker(method: str, cfg: TrackingConfig, type_name: str, project: Projector, use_camera: bool):
     if method == "rugslam":
-        return FusionTracker(cfg, project if use_camera else None)
+        names = {cid: name.lower() for name, cid in CLASS_IDS.items()}  # entries of cfg.classes
+        return FusionTracker(cfg, project if use_camera else None, names)
     if method == "ab3dmot":
         size = (cfg.image_width_px, cfg.image_height_px)
         return Ab3dmot(Ab3dmotSettings.for_class(cfg, type_name), project, size)

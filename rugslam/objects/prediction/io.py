@@ -1,0 +1,60 @@
+"""Saving and loading trained models: state dicts + memory tensors + a JSON card.
+
+A model folder holds ``weights.pt`` (tensors only, read with ``weights_only=True``, so no
+pickled code runs on load) and ``model.json`` (shape, rate, Kalman noise, training log).
+Models load on the CPU.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import torch
+
+from rugslam.io.files import atomic_path
+from rugslam.objects.prediction.mantra import Mantra, MantraSpec
+from rugslam.objects.prediction.predictor import ModelCard, PredictionError, PredictionModel, Selection
+
+WEIGHTS = "weights.pt"
+CARD = "model.json"
+FORMAT_VERSION = 2
+
+
+def save_model(model: PredictionModel, folder: str | Path) -> Path:
+    """Write ``model`` to ``folder`` atomically (an existing folder is replaced)."""
+    folder = Path(folder)
+    blob = {
+        "state_dict": model.net.state_dict(),
+        "memory_keys": model.net.memory.keys.contiguous(),
+        "memory_values": model.net.memory.values.contiguous(),
+    }
+    card = {"format_version": FORMAT_VERSION, **dataclasses.asdict(model.card)}
+    with atomic_path(folder) as tmp:
+        tmp.mkdir()
+        torch.save(blob, tmp / WEIGHTS)
+        (tmp / CARD).write_text(json.dumps(card, indent=2) + "\n")
+    return folder
+
+
+def load_model(folder: str | Path) -> PredictionModel:
+    """Read a model folder written by ``save_model`` onto the CPU."""
+    folder = Path(folder)
+    if not (folder / CARD).is_file() or not (folder / WEIGHTS).is_file():
+        raise PredictionError(f"{folder}: not a prediction model folder (needs {CARD} and {WEIGHTS})")
+    try:
+        raw = json.loads((folder / CARD).read_text())
+        if raw.pop("format_version", None) != FORMAT_VERSION:
+            raise PredictionError(f"{folder / CARD}: unsupported model format")
+        card = ModelCard(
+            **{**raw, "spec": MantraSpec(**raw["spec"]), "selection": Selection(**raw["selection"])}
+        )
+        blob = torch.load(folder / WEIGHTS, map_location="cpu", weights_only=True)
+        net = Mantra(card.spec)
+        net.load_state_dict(blob["state_dict"])
+    except (json.JSONDecodeError, TypeError, KeyError, RuntimeError) as exc:
+        raise PredictionError(f"{folder}: unreadable model ({type(exc).__name__}: {exc})") from exc
+    net.memory.keys, net.memory.values = blob["memory_keys"], blob["memory_values"]
+    net.eval()
+    return PredictionModel(net, card)

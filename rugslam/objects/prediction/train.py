@@ -1,0 +1,240 @@
+"""Training MANTRA in the paper's stages, on windows of real or simulated tracks.
+
+Stage 1 trains the two encoders and the decoder as an autoencoder (the future is
+reconstructed from its own feature and the past's). Stage 2 freezes them and trains the
+memory controller online: samples stream past the memory, each is scored by the error of
+the futures the memory would give it, and the controller learns to write the ones the
+memory gets wrong. The memory is emptied at the start of every epoch; the one left after the
+last epoch, written by the trained controller, is the model's memory.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from rugslam.config import PredictionConfig
+from rugslam.errors import RugslamError
+from rugslam.objects.prediction.baselines import kalman_filter
+from rugslam.objects.prediction.data import Windows, normalizer_for
+from rugslam.objects.prediction.mantra import Mantra, MantraSpec, controller_loss, memory_error
+from rugslam.objects.prediction.predictor import ModelCard, PredictionModel
+
+# Samples scored against the memory before it is written: a batch of them reads the same
+# memory, which keeps stage 2 fast; small, so near-duplicates rarely enter together.
+_WRITE_BATCH = 16
+# Adam step size of the two-parameter controller: large, so a few hundred steps settle it.
+_CONTROLLER_LR = 0.05
+# Candidate acceleration noises (m/s^2) tried when the Kalman filter is fitted to the data.
+_KF_ACCEL_GRID_MPS2 = (0.05, 0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0)
+
+Progress = Callable[[str], None]
+
+
+@dataclass
+class StageLog:
+    """What one stage did: per-epoch values and its wall time."""
+
+    values: list[float]
+    seconds: float
+
+
+def _seed_everything(seed: int) -> np.random.Generator:
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed)
+
+
+def canonical_windows(windows: Windows, rotate: bool, mirror: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """(past, future) float32 tensors in the canonical frame; ``mirror`` appends y-flipped copies."""
+    norm = normalizer_for(windows.past, rotate)
+    past, future = norm.forward(windows.past), norm.forward(windows.future)
+    if mirror:
+        flip = np.ones(windows.dim)
+        flip[1] = -1.0
+        past, future = np.concatenate([past, past * flip]), np.concatenate([future, future * flip])
+    return torch.from_numpy(past.astype(np.float32)), torch.from_numpy(future.astype(np.float32))
+
+
+def fit_kalman_noise(windows: Windows, hz: float, meas_std_m: float, max_windows: int = 20000) -> float:
+    """Acceleration noise (m/s^2) of the grid whose Kalman rollout has the lowest training ADE."""
+    rng = np.random.default_rng(0)
+    idx = rng.permutation(len(windows))[:max_windows]
+    past, future = windows.past[idx], windows.future[idx]
+
+    def ade(accel: float) -> float:
+        pred = kalman_filter(past, future.shape[1], 1.0 / hz, accel, meas_std_m)
+        return float(np.linalg.norm(pred - future, axis=-1).mean())
+
+    return min(_KF_ACCEL_GRID_MPS2, key=ade)
+
+
+def train_autoencoder(
+    net: Mantra,
+    past: torch.Tensor,
+    future: torch.Tensor,
+    cfg: PredictionConfig,
+    rng: np.random.Generator,
+    deadline: float,
+    progress: Progress,
+) -> StageLog:
+    """Stage 1: encoders + decoder reconstruct the future; returns the per-epoch mean loss (m^2)."""
+    params = [*net.past_encoder.parameters(), *net.future_encoder.parameters(), *net.decoder.parameters()]
+    optimizer = torch.optim.Adam(params, lr=cfg.learning_rate)
+    start, losses = time.monotonic(), []
+    net.train()
+    for epoch in range(cfg.stage1_epochs):
+        order = torch.from_numpy(rng.permutation(len(past)))
+        total = 0.0
+        for batch in order.split(cfg.batch_size):
+            keep = (torch.rand(len(batch), 1) >= cfg.future_dropout).float()
+            loss = torch.nn.functional.mse_loss(
+                net.reconstruct(past[batch], future[batch], keep), future[batch]
+            )
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += float(loss.detach()) * len(batch)
+        losses.append(total / len(past))
+        progress(f"stage 1 epoch {epoch + 1}/{cfg.stage1_epochs}: reconstruction MSE {losses[-1]:.4f} m^2")
+        if time.monotonic() > deadline:
+            progress("stage 1 stopped by the time budget")
+            break
+    net.eval()
+    return StageLog(losses, time.monotonic() - start)
+
+
+def fill_memory(
+    net: Mantra,
+    past: torch.Tensor,
+    future: torch.Tensor,
+    order: np.ndarray,
+    tolerance_m: torch.Tensor,
+    k: int,
+    optimizer: torch.optim.Optimizer | None = None,
+) -> float:
+    """Stream samples in ``order`` past an emptied memory, writing those the controller picks.
+
+    With an optimizer the controller learns as it goes (stage 2); returns the mean loss.
+    """
+    net.memory.__init__(net.spec.feature_size)
+    with torch.no_grad():
+        past_feat, future_feat = net.past_encoder(past), net.encode_future(past, future)
+    total = 0.0
+    for batch in torch.from_numpy(order).split(_WRITE_BATCH):
+        if len(net.memory) == 0:
+            error = torch.ones(len(batch))  # an empty memory predicts nothing
+        else:
+            with torch.no_grad():
+                index, _ = net.memory.read(past_feat[batch], k)
+                cands = net.decode_memories(past[batch], past_feat[batch], index)
+                error = memory_error(cands, future[batch], tolerance_m)
+        write_prob = net.controller(error)
+        loss = controller_loss(error, write_prob)
+        if optimizer is not None:
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        total += float(loss.detach()) * len(batch)
+        write = batch[write_prob.detach() > 0.5]
+        if len(net.memory) == 0 and len(write) == 0:
+            write = batch[:1]  # an empty memory always takes a sample, or it would stay empty
+        net.memory.write(past_feat[write], future_feat[write])
+    return total / len(order)
+
+
+def train_controller(
+    net: Mantra,
+    past: torch.Tensor,
+    future: torch.Tensor,
+    cfg: PredictionConfig,
+    hz: float,
+    rng: np.random.Generator,
+    deadline: float,
+    progress: Progress,
+) -> StageLog:
+    """Stage 2: train the controller over epochs, then fill the final memory with it.
+
+    An epoch starts only if it and the final pass (each about as long as the last epoch)
+    fit before ``deadline``; the first epoch always runs.
+    """
+    t = torch.arange(1, net.spec.future_steps + 1, dtype=torch.float32) / hz
+    tolerance_m = cfg.write_tolerance_mps * t
+    optimizer = torch.optim.Adam(net.controller.parameters(), lr=_CONTROLLER_LR)
+    start, sizes, epoch_s = time.monotonic(), [], 0.0
+    for epoch in range(cfg.stage2_epochs):
+        if epoch > 0 and time.monotonic() + 2 * epoch_s > deadline:
+            progress("stage 2 stopped by the time budget")
+            break
+        epoch_start = time.monotonic()
+        loss = fill_memory(
+            net, past, future, rng.permutation(len(past)), tolerance_m, cfg.num_candidates, optimizer
+        )
+        sizes.append(float(len(net.memory)))
+        epoch_s = time.monotonic() - epoch_start
+        progress(
+            f"stage 2 epoch {epoch + 1}/{cfg.stage2_epochs}: controller loss {loss:.3f}, "
+            f"{len(net.memory)} of {len(past)} samples written"
+        )
+    with torch.no_grad():
+        fill_memory(net, past, future, rng.permutation(len(past)), tolerance_m, cfg.num_candidates)
+    sizes.append(float(len(net.memory)))
+    progress(f"final memory: {len(net.memory)} of {len(past)} samples")
+    return StageLog(sizes, time.monotonic() - start)
+
+
+def train(
+    windows: Windows,
+    hz: float,
+    cfg: PredictionConfig | None = None,
+    seed: int = 0,
+    max_minutes: float | None = None,
+    progress: Progress | None = None,
+) -> PredictionModel:
+    """Train MANTRA on ``windows`` (tracks sampled at ``hz``) in both stages; deterministic per seed.
+
+    ``max_minutes`` (default ``cfg.max_train_minutes``) bounds the wall time: stage 1 stops
+    at 75 % of it, stage 2 (a few passes over the samples) fits in the rest.
+    """
+    cfg = cfg or PredictionConfig()
+    progress = progress or (lambda _msg: None)
+    if len(windows) == 0:
+        raise RugslamError("no training windows")
+    budget_s = 60.0 * (max_minutes if max_minutes is not None else cfg.max_train_minutes)
+    begin = time.monotonic()
+    rng = _seed_everything(seed)
+    spec = MantraSpec(
+        windows.dim,
+        windows.past.shape[1],
+        windows.future.shape[1],
+        cfg.conv_channels,
+        cfg.feature_size,
+        cfg.residual_to_cv,
+    )
+    net = Mantra(spec)
+    past, future = canonical_windows(windows, cfg.rotate_to_heading, cfg.mirror_augment)
+    accel = fit_kalman_noise(windows, hz, cfg.kf_meas_std_m) if cfg.fit_kf_noise else cfg.kf_accel_std_mps2
+    progress(f"{len(windows)} windows ({len(past)} with mirrored copies); Kalman accel noise {accel} m/s^2")
+    stage1 = train_autoencoder(net, past, future, cfg, rng, begin + 0.75 * budget_s, progress)
+    stage2 = train_controller(net, past, future, cfg, hz, rng, begin + budget_s, progress)
+    card = ModelCard(
+        spec,
+        hz,
+        cfg.rotate_to_heading,
+        accel,
+        cfg.kf_meas_std_m,
+        {
+            "seed": seed,
+            "windows": len(windows),
+            "samples": len(past),
+            "stage1_mse_m2": stage1.values,
+            "stage1_s": round(stage1.seconds, 2),
+            "memory_sizes": stage2.values,
+            "stage2_s": round(stage2.seconds, 2),
+            "write_tolerance_mps": cfg.write_tolerance_mps,
+        },
+    )
+    return PredictionModel(net, card)
