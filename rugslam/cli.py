@@ -130,9 +130,7 @@ def _predict_eval(args: argparse.Namespace) -> int:
     from rugslam.objects.prediction.predictor import Predictor
 
     cfg = load_config(args.config).prediction
-    predictor = Predictor(
-        load_model(args.model), num_candidates=cfg.num_candidates, selection_horizon_s=cfg.selection_horizon_s
-    )
+    predictor = Predictor.for_model(load_model(args.model), cfg)
     predictor.check_rate(args.hz)
     windows = load_windows(args.data, args.past, args.future)
     report = evaluate(predictor, windows, tuple(args.best_of), cfg.lsf_degree)

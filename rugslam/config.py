@@ -134,7 +134,9 @@ class SlamConfig(Section):
     registration_max_iterations: int = Field(30, ge=1, description="Gauss-Newton iterations at most (count)")
     map_voxel_m: float = Field(0.5, gt=0, description="m, voxel size of the hashed local map")
     map_points_per_voxel: int = Field(20, ge=1, description="points kept per local-map voxel at most (count)")
-    map_radius_m: float = Field(100.0, gt=0, description="m, local-map voxels farther than this are dropped")
+    map_radius_m: float = Field(
+        50.0, gt=0, description="m, local-map voxels farther than this are dropped (LIO-SAM: 50 m)"
+    )
     max_range_m: float = Field(100.0, gt=0, description="m, sensor range (r_max of the threshold)")
     min_range_m: float = Field(1.0, ge=0, description="m, closer points (the robot itself) are dropped")
     initial_threshold_m: float = Field(2.0, gt=0, description="m, correspondence threshold at start")

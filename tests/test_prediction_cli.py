@@ -32,6 +32,7 @@ def test_train_then_eval_on_a_folder_of_3d_tracks(tmp_path, capsys):
     out = capsys.readouterr().out
     for row in (
         "rugslam (K=1)",
+        "rugslam (K=1, paper's selection)",
         "MANTRA best-of-5",
         "MANTRA best-of-20",
         "Kalman filter",

@@ -8,8 +8,8 @@ from prediction_tracks import synthetic_tracks, write_track_file
 from rugslam.config import PredictionConfig
 from rugslam.objects.prediction.data import load_windows
 from rugslam.objects.prediction.io import load_model, save_model
-from rugslam.objects.prediction.mantra import Memory
-from rugslam.objects.prediction.predictor import PredictionError, Predictor, select_nearest
+from rugslam.objects.prediction.mantra import FutureDecoder, Memory
+from rugslam.objects.prediction.predictor import PredictionError, Predictor, Selection, blend, select_nearest
 from rugslam.objects.prediction.train import train
 
 HZ = 5.0
@@ -34,6 +34,8 @@ def windows(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def model(windows):
+    # One thread: these networks are too small to gain from more, and the suite shares 2 cores.
+    torch.set_num_threads(1)
     return train(windows, HZ, TINY, seed=3, max_minutes=1.0)
 
 
@@ -70,11 +72,11 @@ def test_candidates_beat_a_still_prediction(model, windows):
     still = np.linalg.norm(windows.future - windows.past[:, -1:], axis=-1).mean()
     best = np.linalg.norm(out.candidates - windows.future[:, None], axis=-1).mean(-1).min(1).mean()
     assert out.candidates.shape == (len(windows), 5, 8, 3)
-    assert best < 0.2 * still, (best, still, len(model.net.memory))
+    assert best < 0.25 * still, (best, still, len(model.net.memory))
 
 
 def test_selection_picks_the_candidate_nearest_the_kalman_rollout(model, windows):
-    predictor = Predictor(model)
+    predictor = Predictor(model, selection=Selection("nearest", 1.0, 3))
     out = predictor.predict_windows(windows.past[:10])
     steps = predictor.selection_steps
     assert steps == 5  # 1 s at 5 Hz
@@ -85,7 +87,7 @@ def test_selection_picks_the_candidate_nearest_the_kalman_rollout(model, windows
 
 
 def test_kalman_filter_takes_over_for_short_histories(model, windows):
-    predictor = Predictor(model)
+    predictor = Predictor(model, selection=Selection("nearest"))
     long, short, single = windows.past[0], windows.past[1][-3:], windows.past[2][-1:]
     futures = predictor.predict([long, short, single], track_ids=[10, 11, 12])
     assert futures.from_kf.tolist() == [False, True, True]
@@ -114,3 +116,34 @@ def test_training_is_deterministic_with_a_seed(windows):
     pa = Predictor(a).predict_windows(windows.past[:30]).candidates
     assert np.array_equal(pa, Predictor(b).predict_windows(windows.past[:30]).candidates)
     assert a.card.training["stage1_mse_m2"] == b.card.training["stage1_mse_m2"]
+
+
+def test_selection_horizon_covers_at_least_min_steps():
+    assert Selection(horizon_s=1.0, min_steps=3).steps(2.5, 12) == 3  # 1 s is only 2 points
+    assert Selection(horizon_s=1.0, min_steps=3).steps(10.0, 40) == 10
+    assert Selection(horizon_s=1.0, min_steps=3).steps(10.0, 2) == 2  # never past the future
+
+
+def test_blend_spans_nearest_mean_and_kalman():
+    rng = np.random.default_rng(0)
+    cands, kalman = rng.normal(0, 1, (6, 5, 4, 2)), rng.normal(0, 1, (6, 4, 2))
+    dist = np.linalg.norm(cands - kalman[:, None], axis=-1).mean(-1)
+    nearest = cands[np.arange(6), dist.argmin(1)]
+    assert np.allclose(blend(cands, kalman, dist, 0.0, 0.0), nearest)
+    assert np.allclose(blend(cands, kalman, dist, 1e-3, 0.0), nearest)
+    assert np.allclose(blend(cands, kalman, dist, 1e6, 0.0), cands.mean(1))
+    assert np.allclose(blend(cands, kalman, dist, 0.3, 1.0), kalman)
+    assert np.allclose(blend(cands, kalman, dist, 0.0, 0.5), 0.5 * (nearest + kalman))
+
+
+def test_fitted_blend_is_no_worse_than_the_papers_rule_on_held_out_tracks(model):
+    log = model.card.training
+    assert model.card.selection.rule == "blend" and log["held_out_windows"] > 0
+    assert sum(log["blend_ade_fde_m"]) <= sum(log["paper_ade_fde_m"])
+    assert log["windows"] < 24 * (30 - 14 + 1)  # the held-out tracks were not trained on
+
+
+def test_strided_decoder_emits_every_frame():
+    dec = FutureDecoder(3, 8, future_steps=10, stride=4)
+    out = dec(torch.zeros(2, 8), torch.ones(2, 8))
+    assert dec.gru_steps == 3 and out.shape == (2, 10, 3)

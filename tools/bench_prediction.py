@@ -1,11 +1,17 @@
-"""Trajectory prediction benchmarks: ETH/UCY leave-one-out, and inference speed.
+"""Trajectory prediction benchmarks: ETH/UCY leave-one-out, the simulator, and inference speed.
 
-    python tools/bench_prediction.py eth [--minutes-per-scene 3] [--out out/bench_prediction]
+    python tools/bench_prediction.py eth [--minutes 3] [--out out/bench_prediction]
+    python tools/bench_prediction.py sim [--minutes 5] [--past 20 --future 40]
     python tools/bench_prediction.py speed [--tracks 20] [--memory 5000]
 
 ``eth``: the standard protocol (observe 8, predict 12 at 2.5 Hz): for each test scene, train
-on the train/val files of every other scene, test on the scene's all_data file(s); prints a
-markdown table per scene and the average next to the published anchors of data/README.md.
+on the train files of every other scene, fit the selection on their val files, test on the
+scene's all_data file(s); prints a markdown table per scene and the average next to the
+published anchors of data/README.md.
+``sim``: train on the actors' true 3D trajectories of sim03..sim07 (10 Hz; the selection is
+fitted on held-out training tracks), test on sim00..sim02, one column per test scenario;
+2 s past and 4 s future by default, the shape of the held-out real set. The trajectories are
+written first (``tools/sim_trajectories.py``) if the folder lacks them.
 ``speed``: wall time of one batched ``Predictor.predict`` call for N tracks (MANTRA candidates
 + Kalman selection), on one CPU thread, for the ETH shape and the 10 Hz 2 s / 4 s shape.
 """
@@ -23,11 +29,13 @@ import torch
 
 from rugslam.config import PredictionConfig
 from rugslam.eval.prediction import evaluate
-from rugslam.objects.prediction.data import load_windows
+from rugslam.objects.prediction.data import Windows, load_windows
 from rugslam.objects.prediction.io import save_model
 from rugslam.objects.prediction.mantra import Mantra, MantraSpec
 from rugslam.objects.prediction.predictor import ModelCard, PredictionModel, Predictor
 from rugslam.objects.prediction.train import train
+from rugslam.sim.scenario import load_scenario
+from rugslam.sim.trajectories import write_trajectories
 
 ETH_UCY = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "eth_ucy"
 SCENES = {
@@ -68,13 +76,18 @@ ANCHORS = {
     "MANTRA best-of-20 (published)": {"average": (0.32, 0.65)},
 }
 PAST, FUTURE, HZ = 8, 12, 2.5
+SIM_TRAIN = [f"sim{i:02d}" for i in range(3, 8)]
+SIM_TEST = ["sim00", "sim01", "sim02"]
+SIM_HZ = 10.0
 
 
 def split(scene: str) -> tuple[list[Path], list[Path]]:
-    """(train files, test files) of one leave-one-out split."""
+    """(train, validation, test) files of one leave-one-out split."""
     held = SCENES[scene]
-    train_files = [ETH_UCY / s / f"{n}_{s}.txt" for n in ALL_NAMES if n not in held for s in ("train", "val")]
-    return train_files, [ETH_UCY / "all_data" / f"{n}.txt" for n in held]
+    train_files, val_files = (
+        [ETH_UCY / s / f"{n}_{s}.txt" for n in ALL_NAMES if n not in held] for s in ("train", "val")
+    )
+    return train_files, val_files, [ETH_UCY / "all_data" / f"{n}.txt" for n in held]
 
 
 def bench_eth(args: argparse.Namespace) -> None:
@@ -82,46 +95,87 @@ def bench_eth(args: argparse.Namespace) -> None:
     cfg = PredictionConfig(past_steps=PAST, future_steps=FUTURE, hz=HZ)
     results: dict[str, dict[str, tuple[float, float]]] = {}
     for scene in args.scenes:
-        train_files, test_files = split(scene)
+        train_files, val_files, test_files = split(scene)
         windows = load_windows(train_files, PAST, FUTURE)
-        start = time.monotonic()
-        model = train(windows, HZ, cfg, seed=args.seed, max_minutes=args.minutes_per_scene, progress=_log)
-        minutes = (time.monotonic() - start) / 60
-        save_model(model, args.out / f"model_{scene}")
-        report = evaluate(
-            Predictor(model, num_candidates=cfg.num_candidates),
-            load_windows(test_files, PAST, FUTURE),
-            (5, 20),
-            cfg.lsf_degree,
+        validation = load_windows(val_files, PAST, FUTURE)
+        results[scene] = train_and_score(
+            scene, windows, test_files, cfg, args, validation=validation, best_of=(5, 20)
         )
-        print(
-            f"\n### {scene}: {len(windows)} training windows, {minutes:.1f} min training, "
-            f"{len(model.net.memory)} memories, {len(report.windows)} test windows\n"
-        )
-        print(report.table(), flush=True)
-        end = report.horizons[-1][0]
-        results[scene] = {m.name: (m.ade[end], m.fde[end]) for m in report.methods}
     (args.out / "eth_ucy.json").write_text(json.dumps(results, indent=2) + "\n")
-    print(summary(results))
+    print(summary(results, "ETH/UCY leave-one-out, ADE/FDE (m) at 4.8 s", ANCHORS))
 
 
-def summary(results: dict[str, dict[str, tuple[float, float]]]) -> str:
-    """Markdown: ADE/FDE at 4.8 s per scene and on average, ours then the published anchors."""
+def train_and_score(
+    name: str,
+    windows: Windows,
+    test_files: list[Path],
+    cfg: PredictionConfig,
+    args: argparse.Namespace,
+    validation: Windows | None = None,
+    best_of: tuple[int, ...] = (5,),
+) -> dict[str, tuple[float, float]]:
+    """Train on ``windows``, save the model, print the test table; ADE/FDE at the end per method."""
+    start = time.monotonic()
+    model = train(windows, cfg.hz, cfg, args.seed, args.minutes, _log, validation)
+    minutes = (time.monotonic() - start) / 60
+    save_model(model, args.out / f"model_{name}")
+    predictor = Predictor.for_model(model, cfg)
+    test = load_windows(test_files, cfg.past_steps, cfg.future_steps)
+    report = evaluate(predictor, test, best_of, cfg.lsf_degree)
+    print(
+        f"\n### {name}: {len(windows)} training windows, {minutes:.1f} min training, "
+        f"{len(model.net.memory)} memories, selection {predictor.selection}, "
+        f"{len(report.windows)} test windows\n"
+    )
+    print(report.table(), flush=True)
+    end = report.horizons[-1][0]
+    return {m.name: (m.ade[end], m.fde[end]) for m in report.methods}
+
+
+def bench_sim(args: argparse.Namespace) -> None:
+    torch.set_num_threads(1)
+    cfg = PredictionConfig(past_steps=args.past, future_steps=args.future, hz=SIM_HZ)
+    missing = [n for n in [*SIM_TRAIN, *SIM_TEST] if not (args.data / f"{n}.txt").is_file()]
+    for name in missing:
+        write_trajectories(load_scenario(name), args.data / f"{name}.txt")
+    windows = load_windows([args.data / f"{n}.txt" for n in SIM_TRAIN], args.past, args.future)
+    results: dict[str, dict[str, tuple[float, float]]] = {}
+    start = time.monotonic()
+    model = train(windows, SIM_HZ, cfg, args.seed, args.minutes, _log)
+    save_model(model, args.out / "model_sim")
+    predictor = Predictor.for_model(model, cfg)
+    print(
+        f"\n### simulator: train {'+'.join(SIM_TRAIN)} ({model.card.training['windows']} windows, "
+        f"{(time.monotonic() - start) / 60:.1f} min), {len(model.net.memory)} memories, "
+        f"selection {predictor.selection}\n"
+    )
+    for name in SIM_TEST:
+        report = evaluate(predictor, load_windows([args.data / f"{name}.txt"], args.past, args.future))
+        print(f"\n#### {name}: {len(report.windows)} windows\n\n{report.table()}", flush=True)
+        end = report.horizons[-1][0]
+        results[name] = {m.name: (m.ade[end], m.fde[end]) for m in report.methods}
+    (args.out / "sim.json").write_text(json.dumps(results, indent=2) + "\n")
+    horizon = f"{args.future / SIM_HZ:g} s"
+    print(summary(results, f"Simulator, {args.past / SIM_HZ:g} s past, ADE/FDE (m) at {horizon}", {}))
+    for name, scores in results.items():
+        ours, kf = scores["rugslam (K=1)"], scores["Kalman filter"]
+        ade, fde = (100 * (o / k - 1) for o, k in zip(ours, kf, strict=True))
+        print(f"{name}: rugslam vs KF ADE {ade:+.1f} %, FDE {fde:+.1f} %")
+
+
+def summary(results: dict[str, dict[str, tuple[float, float]]], title: str, anchors: dict) -> str:
+    """Markdown: ADE/FDE at the horizon's end per scene and on average, ours then published anchors."""
     scenes = list(results)
     methods = list(next(iter(results.values())))
     head = "| method | " + " | ".join(scenes) + " | average |"
-    lines = [
-        "\n### ETH/UCY leave-one-out, ADE/FDE (m) at 4.8 s\n",
-        head,
-        "|---|" + "---|" * (len(scenes) + 1),
-    ]
+    lines = [f"\n### {title}\n", head, "|---|" + "---|" * (len(scenes) + 1)]
     for m in methods:
         vals = [results[s][m] for s in scenes]
         avg = np.mean(vals, axis=0)
         lines.append(
             f"| {m} | " + " | ".join(f"{a:.3f}/{f:.3f}" for a, f in vals) + f" | {avg[0]:.3f}/{avg[1]:.3f} |"
         )
-    for name, table in ANCHORS.items():
+    for name, table in anchors.items():
         cells = [f"{table[s][0]:.2f}/{table[s][1]:.2f}" if s in table else "" for s in [*scenes, "average"]]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -135,7 +189,8 @@ def bench_speed(args: argparse.Namespace) -> None:
     print("| shape (past/future, Hz) | tracks | memories | K | median ms per call | p90 ms |")
     print("|---|---|---|---|---|---|")
     for past, future, hz in ((8, 12, 2.5), (20, 40, 10.0)):
-        spec = MantraSpec(2, past, future)
+        cfg = PredictionConfig()
+        spec = MantraSpec(2, past, future, decoder_stride=-(-future // cfg.decoder_max_steps))
         net = Mantra(spec)
         net.memory.write(
             torch.randn(args.memory, spec.feature_size), torch.randn(args.memory, spec.feature_size)
@@ -165,11 +220,19 @@ def main() -> None:
     )
     sub = parser.add_subparsers(dest="what", required=True)
     eth = sub.add_parser("eth", help="ETH/UCY leave-one-out table")
-    eth.add_argument("--minutes-per-scene", type=float, default=3.0, help="training budget per split, min")
+    eth.add_argument("--minutes", type=float, default=3.0, help="training budget per split, min")
     eth.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
     eth.add_argument("--seed", type=int, default=0)
     eth.add_argument("--out", type=Path, default=Path("out/bench_prediction"), help="models and JSON go here")
     eth.set_defaults(func=bench_eth)
+    sim = sub.add_parser("sim", help="train on sim03..sim07, test on sim00..sim02 (3D, 10 Hz)")
+    sim.add_argument("--minutes", type=float, default=5.0, help="training budget, min")
+    sim.add_argument("--past", type=int, default=20, help="observed frames (10 Hz)")
+    sim.add_argument("--future", type=int, default=40, help="predicted frames (10 Hz)")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--data", type=Path, default=Path("out/sim_trajectories"), help="trajectory files")
+    sim.add_argument("--out", type=Path, default=Path("out/bench_prediction"), help="model and JSON go here")
+    sim.set_defaults(func=bench_sim)
     speed = sub.add_parser("speed", help="inference time of one batched call")
     speed.add_argument("--tracks", type=int, default=20)
     speed.add_argument("--memory", type=int, default=5000, help="memories in the model")

@@ -226,8 +226,8 @@ slam:
   map_voxel_m: 0.5
   # points kept per local-map voxel at most (count)
   map_points_per_voxel: 20
-  # m, local-map voxels farther than this are dropped
-  map_radius_m: 100.0
+  # m, local-map voxels farther than this are dropped (LIO-SAM: 50 m)
+  map_radius_m: 50.0
   # m, sensor range (r_max of the threshold)
   max_range_m: 100.0
   # m, closer points (the robot itself) are dropped
@@ -278,8 +278,14 @@ prediction:
   hz: 10.0
   # K, memories read per track = candidate futures
   num_candidates: 5
-  # s, the Kalman rollout over which the nearest candidate is selected
+  # how the Kalman rollout picks the future: nearest candidate (the paper) or the blend fitted on held-out tracks (unitless choice)
+  selection_rule: blend
+  # s, the Kalman rollout the candidates are compared with
   selection_horizon_s: 1.0
+  # frames the comparison covers at least (1 s is only 2 frames at 2.5 Hz)
+  selection_min_steps: 3
+  # share of tracks held out to fit the selection blend (unitless)
+  validation_fraction: 0.15
   # normalise each history to heading along +x (bool)
   rotate_to_heading: true
   # m/s^2, Kalman filter white-acceleration noise (refit on training data)
@@ -294,6 +300,8 @@ prediction:
   conv_channels: 16
   # size of a past or future feature (encoder GRU state)
   feature_size: 48
+  # GRU steps of the decoder at most; longer futures emit several frames a step
+  decoder_max_steps: 12
   # encode futures relative to the constant-velocity extrapolation (bool)
   residual_to_cv: true
   # probability a future feature is zeroed in stage 1 (unitless)

@@ -11,7 +11,7 @@ MANTRA report them).
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +19,7 @@ import numpy as np
 from rugslam.io.files import atomic_path, atomic_write_text
 from rugslam.objects.prediction.baselines import constant_velocity, least_squares
 from rugslam.objects.prediction.data import Windows
-from rugslam.objects.prediction.predictor import PredictionError, Predictor
+from rugslam.objects.prediction.predictor import PredictionError, Predictor, select
 
 
 def horizons(future_steps: int, hz: float) -> list[tuple[str, int]]:
@@ -110,7 +110,10 @@ def _scores(name: str, dist: np.ndarray, hs: list[tuple[str, int]]) -> MethodSco
 def evaluate(
     predictor: Predictor, windows: Windows, best_of: tuple[int, ...] = (5,), lsf_degree: int = 2
 ) -> PredictionReport:
-    """Score rugslam (K=1), MANTRA best-of-K, the Kalman filter, LSF and constant velocity."""
+    """Score rugslam (K=1), MANTRA best-of-K, the Kalman filter, LSF and constant velocity.
+
+    Where the predictor blends, the paper's nearest-candidate selection is scored beside it.
+    """
     f = windows.future.shape[1]
     if f > predictor.future_steps:
         raise PredictionError(f"the model predicts {predictor.future_steps} steps, {f} were asked")
@@ -118,6 +121,12 @@ def evaluate(
     hs = horizons(f, predictor.hz)
     truth = windows.future
     methods = [_scores("rugslam (K=1)", displacement(out.selected[:, :f], truth), hs)]
+    if predictor.model is not None and predictor.selection.rule != "nearest":
+        # The paper's rule exactly: the nearest candidate over the rollout's first second.
+        paper = replace(predictor.selection, rule="nearest", horizon_s=1.0, min_steps=1)
+        steps = paper.steps(predictor.hz, predictor.future_steps)
+        nearest = select(out.candidates[:, : predictor.num_candidates], out.kalman, paper, steps)
+        methods.append(_scores("rugslam (K=1, paper's selection)", displacement(nearest[:, :f], truth), hs))
     if predictor.model is not None:
         cand = displacement(out.candidates[:, :, :f], truth[:, None])
         methods += [_scores(f"MANTRA best-of-{k}", cand[:, :k], hs) for k in sorted(set(best_of))]

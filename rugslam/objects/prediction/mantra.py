@@ -38,6 +38,7 @@ class MantraSpec:
     conv_channels: int = 16
     feature_size: int = 48  # encoder GRU hidden size; the decoder's is twice this
     residual: bool = True  # futures relative to the constant-velocity extrapolation (see above)
+    decoder_stride: int = 1  # frames the decoder emits per GRU step (fewer sequential steps)
 
 
 class TrajectoryEncoder(nn.Module):
@@ -58,19 +59,24 @@ class FutureDecoder(nn.Module):
     """(past feature, future feature) -> (B, F, D) future positions relative to the present.
 
     The concatenated features are the GRU's initial state and its input at every step; the
-    fully connected layer emits per-step displacements, summed so positions stay continuous.
+    fully connected layer emits per-frame displacements, summed so positions stay continuous.
+    With ``stride`` > 1 each GRU step emits that many frames: the GRU is sequential, so a
+    40-frame future in 10 steps decodes about 4 times faster, and 10 Hz motion is smooth
+    enough that a step's frames share one hidden state.
     """
 
-    def __init__(self, dim: int, feature_size: int, future_steps: int) -> None:
+    def __init__(self, dim: int, feature_size: int, future_steps: int, stride: int = 1) -> None:
         super().__init__()
-        self.future_steps = future_steps
+        self.future_steps, self.dim, self.stride = future_steps, dim, stride
+        self.gru_steps = -(-future_steps // stride)
         self.gru = nn.GRU(2 * feature_size, 2 * feature_size, batch_first=True)
-        self.fc = nn.Linear(2 * feature_size, dim)
+        self.fc = nn.Linear(2 * feature_size, stride * dim)
 
     def forward(self, past_feature: torch.Tensor, future_feature: torch.Tensor) -> torch.Tensor:
         z = torch.cat([past_feature, future_feature], dim=-1)
-        out, _ = self.gru(z.unsqueeze(1).expand(-1, self.future_steps, -1).contiguous(), z.unsqueeze(0))
-        return torch.cumsum(self.fc(out), dim=1)
+        out, _ = self.gru(z.unsqueeze(1).expand(-1, self.gru_steps, -1).contiguous(), z.unsqueeze(0))
+        steps = self.fc(out).reshape(z.shape[0], self.gru_steps * self.stride, self.dim)
+        return torch.cumsum(steps[:, : self.future_steps], dim=1)
 
 
 class MemoryController(nn.Module):
@@ -140,7 +146,7 @@ class Mantra(nn.Module):
         self.spec = spec
         self.past_encoder = TrajectoryEncoder(spec.dim, spec.conv_channels, spec.feature_size)
         self.future_encoder = TrajectoryEncoder(spec.dim, spec.conv_channels, spec.feature_size)
-        self.decoder = FutureDecoder(spec.dim, spec.feature_size, spec.future_steps)
+        self.decoder = FutureDecoder(spec.dim, spec.feature_size, spec.future_steps, spec.decoder_stride)
         self.controller = MemoryController()
         self.memory = Memory(spec.feature_size)
 

@@ -158,7 +158,9 @@ class Predictor:
 
         if cfg.model_dir is None:
             kf = {"kf_accel_std_mps2": cfg.kf_accel_std_mps2, "kf_meas_std_m": cfg.kf_meas_std_m}
-            return cls(None, num_candidates=cfg.num_candidates, future_steps=cfg.future_steps, hz=cfg.hz, **kf)
+            return cls(
+                None, num_candidates=cfg.num_candidates, future_steps=cfg.future_steps, hz=cfg.hz, **kf
+            )
         return cls.for_model(load_model(cfg.model_dir), cfg)
 
     @classmethod

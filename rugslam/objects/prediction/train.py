@@ -6,6 +6,9 @@ memory controller online: samples stream past the memory, each is scored by the 
 the futures the memory would give it, and the controller learns to write the ones the
 memory gets wrong. The memory is emptied at the start of every epoch; the one left after the
 last epoch, written by the trained controller, is the model's memory.
+
+Last, the selection blend (``predictor.Selection``) is fitted on held-out tracks: the given
+validation windows, or a share of the training tracks kept out of both stages.
 """
 
 from __future__ import annotations
@@ -22,7 +25,14 @@ from rugslam.errors import RugslamError
 from rugslam.objects.prediction.baselines import kalman_filter
 from rugslam.objects.prediction.data import Windows, normalizer_for
 from rugslam.objects.prediction.mantra import Mantra, MantraSpec, controller_loss, memory_error
-from rugslam.objects.prediction.predictor import ModelCard, PredictionModel
+from rugslam.objects.prediction.predictor import (
+    ModelCard,
+    PredictionModel,
+    Predictor,
+    Selection,
+    blend,
+    reference_distance,
+)
 
 # Samples scored against the memory before it is written: a batch of them reads the same
 # memory, which keeps stage 2 fast; small, so near-duplicates rarely enter together.
@@ -30,7 +40,13 @@ _WRITE_BATCH = 16
 # Adam step size of the two-parameter controller: large, so a few hundred steps settle it.
 _CONTROLLER_LR = 0.05
 # Candidate acceleration noises (m/s^2) tried when the Kalman filter is fitted to the data.
-_KF_ACCEL_GRID_MPS2 = (0.05, 0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0)
+_KF_ACCEL_GRID_MPS2 = (0.05, 0.1, 0.2, 0.3, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0)
+# Blend parameters tried on the held-out tracks: weight spreads (m; 0 = the nearest
+# candidate, 100 = their plain mean) and shares of the Kalman rollout (1 = the filter alone).
+_BLEND_TEMPERATURES_M = (0.0, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6, 100.0)
+_BLEND_KF_WEIGHTS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
+# Held-out windows scored per blend candidate (a sample keeps the fit to a second).
+_MAX_SELECTION_WINDOWS = 20000
 
 Progress = Callable[[str], None]
 
@@ -186,6 +202,52 @@ def train_controller(
     return StageLog(sizes, time.monotonic() - start)
 
 
+def split_tracks(
+    windows: Windows, fraction: float, rng: np.random.Generator
+) -> tuple[Windows, Windows | None]:
+    """(training, held-out) windows, holding out ``fraction`` of the tracks whole.
+
+    Whole tracks, because a track's windows overlap (stride 1): a held-out window whose
+    neighbour was trained on would flatter the fit. None when nothing can be held out.
+    """
+    keys = windows.source.astype(np.int64) * (1 << 32) + windows.track_id
+    tracks = np.unique(keys)
+    n_held = int(round(fraction * len(tracks)))
+    if n_held == 0 or n_held == len(tracks):
+        return windows, None
+    held = np.isin(keys, rng.choice(tracks, n_held, replace=False))
+    return windows.subset(np.flatnonzero(~held)), windows.subset(np.flatnonzero(held))
+
+
+def fit_selection(model: PredictionModel, held_out: Windows, cfg: PredictionConfig) -> tuple[Selection, dict]:
+    """The blend (temperature, Kalman share) with the lowest ADE + FDE on held-out windows.
+
+    The grid holds the paper's rule (temperature 0, share 0), so the blend does no worse than
+    it there. Returns the selection and the held-out ADE/FDE (m) of the paper's rule and of it.
+    """
+    paper = Selection("nearest", cfg.selection_horizon_s, cfg.selection_min_steps)
+    idx = np.random.default_rng(0).permutation(len(held_out))[:_MAX_SELECTION_WINDOWS]
+    truth = held_out.future[idx]
+    predictor = Predictor(model, num_candidates=cfg.num_candidates, selection=paper)
+    out = predictor.predict_windows(held_out.past[idx])
+    cands = out.candidates[:, : cfg.num_candidates]
+    dist = reference_distance(cands, out.kalman, predictor.selection_steps)
+
+    def score(temperature_m: float, kf_weight: float) -> tuple[float, float]:
+        err = np.linalg.norm(blend(cands, out.kalman, dist, temperature_m, kf_weight) - truth, axis=-1)
+        return float(err.mean()), float(err[:, -1].mean())
+
+    grid = {(t, w): score(t, w) for t in _BLEND_TEMPERATURES_M for w in _BLEND_KF_WEIGHTS}
+    t, w = min(grid, key=lambda key: sum(grid[key]))
+    fitted = Selection("blend", paper.horizon_s, paper.min_steps, t, w)
+    log = {
+        "held_out_windows": len(idx),
+        "paper_ade_fde_m": list(grid[(0.0, 0.0)]),
+        "blend_ade_fde_m": list(grid[(t, w)]),
+    }
+    return (fitted if cfg.selection_rule == "blend" else paper), log
+
+
 def train(
     windows: Windows,
     hz: float,
@@ -193,11 +255,14 @@ def train(
     seed: int = 0,
     max_minutes: float | None = None,
     progress: Progress | None = None,
+    validation: Windows | None = None,
 ) -> PredictionModel:
     """Train MANTRA on ``windows`` (tracks sampled at ``hz``) in both stages; deterministic per seed.
 
     ``max_minutes`` (default ``cfg.max_train_minutes``) bounds the wall time: stage 1 stops
-    at 75 % of it, stage 2 (a few passes over the samples) fits in the rest.
+    at 75 % of it, stage 2 (a few passes over the samples) fits in the rest. The selection
+    blend is fitted on ``validation``, else on ``cfg.validation_fraction`` of the tracks,
+    held out; with neither, the paper's rule is kept.
     """
     cfg = cfg or PredictionConfig()
     progress = progress or (lambda _msg: None)
@@ -206,13 +271,17 @@ def train(
     budget_s = 60.0 * (max_minutes if max_minutes is not None else cfg.max_train_minutes)
     begin = time.monotonic()
     rng = _seed_everything(seed)
+    if validation is None:
+        windows, validation = split_tracks(windows, cfg.validation_fraction, rng)
+    future_steps = windows.future.shape[1]
     spec = MantraSpec(
         windows.dim,
         windows.past.shape[1],
-        windows.future.shape[1],
+        future_steps,
         cfg.conv_channels,
         cfg.feature_size,
         cfg.residual_to_cv,
+        -(-future_steps // cfg.decoder_max_steps),
     )
     net = Mantra(spec)
     past, future = canonical_windows(windows, cfg.rotate_to_heading, cfg.mirror_augment)
@@ -220,21 +289,22 @@ def train(
     progress(f"{len(windows)} windows ({len(past)} with mirrored copies); Kalman accel noise {accel} m/s^2")
     stage1 = train_autoencoder(net, past, future, cfg, rng, begin + 0.75 * budget_s, progress)
     stage2 = train_controller(net, past, future, cfg, hz, rng, begin + budget_s, progress)
-    card = ModelCard(
-        spec,
-        hz,
-        cfg.rotate_to_heading,
-        accel,
-        cfg.kf_meas_std_m,
-        {
-            "seed": seed,
-            "windows": len(windows),
-            "samples": len(past),
-            "stage1_mse_m2": stage1.values,
-            "stage1_s": round(stage1.seconds, 2),
-            "memory_sizes": stage2.values,
-            "stage2_s": round(stage2.seconds, 2),
-            "write_tolerance_mps": cfg.write_tolerance_mps,
-        },
-    )
-    return PredictionModel(net, card)
+    model = PredictionModel(net, ModelCard(spec, hz, cfg.rotate_to_heading, accel, cfg.kf_meas_std_m))
+    selection_log: dict = {}
+    if validation is not None:
+        model.card.selection, selection_log = fit_selection(model, validation, cfg)
+        progress(f"selection on {selection_log['held_out_windows']} held-out windows: {model.card.selection}")
+    else:
+        model.card.selection = Selection("nearest", cfg.selection_horizon_s, cfg.selection_min_steps)
+    model.card.training = {
+        "seed": seed,
+        "windows": len(windows),
+        "samples": len(past),
+        "stage1_mse_m2": stage1.values,
+        "stage1_s": round(stage1.seconds, 2),
+        "memory_sizes": stage2.values,
+        "stage2_s": round(stage2.seconds, 2),
+        "write_tolerance_mps": cfg.write_tolerance_mps,
+        **selection_log,
+    }
+    return model

@@ -1,0 +1,118 @@
+"""`rugslam map` end to end on a short simulated bag: every output written and parseable,
+bad input as one line with exit status 2, an interrupted run still writes what it has."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from odometry_sim import small_recording
+
+from rugslam.cli import main
+from rugslam.config import Config, load_config
+from rugslam.eval.trajectory import evaluate
+from rugslam.io.bag_reader import open_bag
+from rugslam.io.bag_writer import BagWriter
+from rugslam.io.frames import iter_frames
+from rugslam.io.poses import read_kitti, read_tum
+from rugslam.mapping.export import read_pcd
+from rugslam.pipeline import TIMING_COLUMNS, run_map
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    return small_recording(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def mapped(recording, tmp_path_factory):
+    out = tmp_path_factory.mktemp("mapped")
+    return main(["map", str(recording / "bag"), "-o", str(out), "-q"]), out
+
+
+def test_map_writes_every_output(mapped, recording, capsys):
+    status, out = mapped
+    assert status == 0
+    gt = read_tum(recording / "ground_truth" / "lidar_poses_tum.txt")
+    poses = read_tum(out / "poses_tum.txt")
+    assert len(poses) == len(gt)
+    assert np.array_equal(poses.stamps_ns, gt.stamps_ns)
+    assert evaluate(poses, gt).ate.rmse < 0.025  # 0.011 measured
+    kitti = read_kitti(out / "poses_kitti.txt")
+    assert np.allclose(kitti.poses, poses.poses, atol=1e-6)
+    points = read_pcd(out / "map.pcd")
+    assert len(points) > 10_000 and np.all(np.isfinite(points))
+    assert load_config(out / "config.yaml") == Config()
+    rows = (out / "timing.csv").read_text().splitlines()
+    assert rows[0].split(",") == list(TIMING_COLUMNS)
+    assert len(rows) == len(gt) + 1
+    table = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
+    assert table[1:, TIMING_COLUMNS.index("registered")].all()  # every sweep after the first
+    assert table[0, TIMING_COLUMNS.index("keyframe")] == 1
+
+
+def test_map_respects_max_frames_and_topic_options(recording, tmp_path, capsys):
+    args = ["map", str(recording / "bag"), "-o", str(tmp_path), "-q", "--max-frames", "5"]
+    assert main([*args, "--lidar-topic", "/lidar/points", "--imu-topic", "/imu/data"]) == 0
+    assert len(read_tum(tmp_path / "poses_tum.txt")) == 5
+    text = capsys.readouterr().out
+    assert "lidar   /lidar/points" in text and "mapped 5 sweeps" in text
+
+
+def _rewrite(recording, path, lidar: bool, imu: bool, sweeps: int = 15) -> None:
+    """A copy of the recording's first sweeps with only some topics."""
+    with open_bag(recording / "bag") as bag, BagWriter(path) as out:
+        out.write_tf_static(bag.static_transforms(), 0)
+        for k, frame in enumerate(iter_frames(bag, "/lidar/points", "/imu/data")):
+            if k >= sweeps:
+                break
+            if lidar:
+                out.write_sweep("/lidar/points", frame.sweep)
+            if imu:
+                keep = frame.imu.stamps_ns >= frame.sweep.stamp_ns if k else slice(None)
+                window = type(frame.imu)(
+                    frame.imu.stamps_ns[keep],
+                    frame.imu.angular_velocity[keep],
+                    frame.imu.linear_acceleration[keep],
+                )
+                out.write_imu("/imu/data", window)
+
+
+def test_no_lidar_topic_is_one_line(recording, tmp_path, capsys):
+    _rewrite(recording, tmp_path / "bag", lidar=False, imu=True, sweeps=3)
+    assert main(["map", str(tmp_path / "bag"), "-o", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no lidar topic" in err
+
+
+def test_no_imu_runs_lidar_only_or_refuses(recording, tmp_path, capsys, caplog):
+    _rewrite(recording, tmp_path / "bag", lidar=True, imu=False)
+    assert main(["map", str(tmp_path / "bag"), "-o", str(tmp_path / "out"), "-q"]) == 0
+    assert "lidar-only" in caplog.text
+    assert len(read_tum(tmp_path / "out" / "poses_tum.txt")) == 15
+    strict = tmp_path / "strict.yaml"
+    strict.write_text("slam:\n  require_imu: true\n")
+    capsys.readouterr()
+    assert main(["map", str(tmp_path / "bag"), "-o", str(tmp_path / "o2"), "--config", str(strict)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no IMU topic" in err
+
+
+def test_missing_bag_and_bad_topic_are_one_line(recording, tmp_path, capsys):
+    assert main(["map", str(tmp_path / "nothing"), "-o", str(tmp_path / "out")]) == 2
+    assert main(["map", str(recording / "bag"), "-o", str(tmp_path / "out"), "--imu-topic", "/nope"]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 2 and "no such file" in lines[0] and "/nope" in lines[1]
+
+
+def test_interrupted_run_writes_what_it_has(recording, tmp_path):
+    def interrupt_after_12(frames):
+        for k, frame in enumerate(frames):
+            if k == 12:
+                raise KeyboardInterrupt
+            yield frame
+
+    run = run_map(recording / "bag", tmp_path, frames=interrupt_after_12)
+    assert run.interrupted and len(run.sweeps) == 12
+    assert len(read_tum(tmp_path / "poses_tum.txt")) == 12
+    assert len(read_pcd(tmp_path / "map.pcd")) > 1000
+    assert "interrupted after 12 sweeps" in run.format()
