@@ -26,12 +26,20 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check rugslam tests tools
 
+# simulate the demo scenario, inspect its bag, map it, and score the trajectory (ATE)
 demo: $(STAMP)
 	$(BIN)/rugslam sim demo -o $(OUT)/demo
 	$(BIN)/rugslam inspect $(OUT)/demo/bag
+	$(BIN)/rugslam map $(OUT)/demo/bag -o $(OUT)/demo/map
+	$(BIN)/rugslam eval traj $(OUT)/demo/map/poses_tum.txt $(OUT)/demo/ground_truth/lidar_poses_tum.txt
 
-# make bench [BENCH="sim tracking"]: all benchmarks, or the ones named
-bench: $(STAMP)
+# benchmark-only dependencies (KISS-ICP, the LIO baseline)
+$(VENV)/.bench: $(STAMP)
+	$(BIN)/pip install -q -e '.[test,bench]'
+	touch $(VENV)/.bench
+
+# make bench [BENCH="sim lio"]: all benchmarks, or the ones named (see tools/bench.py)
+bench: $(VENV)/.bench
 	$(BIN)/python tools/bench.py $(BENCH)
 
 clean:

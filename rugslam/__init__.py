@@ -1,4 +1,37 @@
 """rugslam: LiDAR-inertial SLAM with object tracking, prediction and clean static maps
-for robots in rugged, dynamic environments."""
+for robots in rugged, dynamic environments.
+
+The main entry points load lazily (``import rugslam`` stays light; gtsam, open3d and torch
+are imported when first used)::
+
+    import rugslam
+    cfg = rugslam.load_config()            # or load_config("my.yaml")
+    run = rugslam.run_map("bag/", "out/", cfg)
+    odom = rugslam.Odometry(cfg.slam)      # process(frame), pose_at(stamp_ns), trajectory()
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
 
 __version__ = "0.1.0"
+
+_LAZY = {
+    "Config": "rugslam.config",
+    "load_config": "rugslam.config",
+    "Odometry": "rugslam.slam.odometry",
+    "run_map": "rugslam.pipeline",
+    "open_bag": "rugslam.io.bag_reader",
+    "iter_frames": "rugslam.io.frames",
+    "FusionTracker": "rugslam.objects.tracking.fusion",
+    "Predictor": "rugslam.objects.prediction.predictor",
+}
+
+__all__ = ["__version__", *_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'rugslam' has no attribute {name!r}")

@@ -19,8 +19,11 @@ TOOLS = Path(__file__).resolve().parent
 BENCHMARKS: dict[str, list[str]] = {
     "io": ["bench_io.py", "--sweeps", "50"],
     "sim": ["bench_sim.py", "sim00", "--sweeps", "30"],
+    "lio": ["bench_lio.py"],
     "tracking": ["bench_tracking.py"],
-    "prediction": ["bench_prediction.py"],
+    "tracking-sim": ["bench_tracking_sim.py"],
+    "prediction": ["bench_prediction.py", "eth"],
+    "prediction-speed": ["bench_prediction.py", "speed"],
 }
 
 
