@@ -108,11 +108,14 @@ def _eval_kitti_tracking(args: argparse.Namespace) -> int:
 
 
 def _predict_train(args: argparse.Namespace) -> int:
+    import torch
+
     from rugslam.config import load_config
     from rugslam.objects.prediction.data import load_windows
     from rugslam.objects.prediction.io import save_model
     from rugslam.objects.prediction.train import train
 
+    torch.set_num_threads(max(1, args.threads))
     cfg = load_config(args.config).prediction
     windows = load_windows(args.data, args.past, args.future)
     progress = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
@@ -214,6 +217,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_window_args(p)
     p.add_argument("--max-minutes", type=float, default=None, help="training budget, min (default: config's)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch CPU threads (default 1: these small recurrent nets "
+        "gain little from more, and lose much when the cores are shared)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     p = _add(predict_sub, "eval", _predict_eval, "ADE/FDE of rugslam, MANTRA best-of-K, KF, LSF and CV")
     p.add_argument("model", help="model folder from `rugslam predict train`")
