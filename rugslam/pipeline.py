@@ -8,8 +8,8 @@ loop and writes, atomically, into the output folder:
 - ``config.yaml``: the effective configuration;
 - ``timing.csv``: per sweep, the milliseconds of each stage and whether registration succeeded.
 
-Ctrl-C (KeyboardInterrupt) stops the loop cleanly: what was processed is still written and the
-returned :class:`MapRun` says it was interrupted.
+Ctrl-C stops the loop after the sweep in progress (a second one at once): what was processed
+is still written and the returned :class:`MapRun` says it was interrupted.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ import numpy as np
 
 from rugslam.config import Config, write_config
 from rugslam.errors import BagError, RugslamError
+from rugslam.interrupt import StopRequest, graceful_interrupt
 from rugslam.io.bag_reader import BagReader, open_bag
 from rugslam.io.files import atomic_write_text
 from rugslam.io.frames import SensorTopics, find_topics, iter_frames
@@ -171,10 +172,12 @@ def run_map(
         if frames is not None:
             source = frames(source)
         started = time.perf_counter()
-        try:
-            _loop(odometry, source, run, max_frames, progress)
-        except KeyboardInterrupt:
-            run.interrupted = True
+        with graceful_interrupt() as stop:
+            try:
+                _loop(odometry, source, run, max_frames, progress, stop)
+            except KeyboardInterrupt:  # a second Ctrl-C, or one raised while reading the bag
+                run.interrupted = True
+        run.interrupted = run.interrupted or stop.requested
         run.wall_s = time.perf_counter() - started
     if not run.sweeps:
         raise RugslamError(f"{bag_path}: no sweep was processed, nothing to write")
@@ -183,14 +186,21 @@ def run_map(
 
 
 def _loop(
-    odometry: Odometry, frames: Iterable[Frame], run: MapRun, max_frames: int | None, progress: bool
+    odometry: Odometry,
+    frames: Iterable[Frame],
+    run: MapRun,
+    max_frames: int | None,
+    progress: bool,
+    stop: StopRequest,
 ) -> None:
+    """Process frames until the bag ends, ``max_frames`` are done, or Ctrl-C asks to stop
+    (checked between frames, so the odometry's state is always whole)."""
     from tqdm import tqdm
 
     bar = tqdm(total=max_frames, unit="sweep", desc="map", disable=not progress)
     try:
         for frame in frames:
-            if max_frames is not None and len(run.sweeps) >= max_frames:
+            if stop.requested or (max_frames is not None and len(run.sweeps) >= max_frames):
                 break
             run.sweeps.append(odometry.process(frame))
             bar.update(1)

@@ -116,3 +116,20 @@ def test_interrupted_run_writes_what_it_has(recording, tmp_path):
     assert len(read_tum(tmp_path / "poses_tum.txt")) == 12
     assert len(read_pcd(tmp_path / "map.pcd")) > 1000
     assert "interrupted after 12 sweeps" in run.format()
+
+
+def test_ctrl_c_stops_after_the_sweep_in_progress(recording, tmp_path):
+    """A real SIGINT while sweep 7 is read: the run stops at the next check, before sweep 7,
+    and writes the 7 whole sweeps it has (no exception escapes)."""
+    import os
+    import signal
+
+    def sigint_at_7(frames):
+        for k, frame in enumerate(frames):
+            if k == 7:
+                os.kill(os.getpid(), signal.SIGINT)
+            yield frame
+
+    run = run_map(recording / "bag", tmp_path, frames=sigint_at_7)
+    assert run.interrupted and len(run.sweeps) == 7
+    assert len(read_tum(tmp_path / "poses_tum.txt")) == 7
