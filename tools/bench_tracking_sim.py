@@ -1,6 +1,6 @@
 """The paper's simulation table: rugslam's fusion tracker vs AB3DMOT on identical simulated detections.
 
-    nice -n 10 python tools/bench_tracking_sim.py [--cache out/sim] [--duration 30] [--seed 0]
+    nice -n 10 python tools/bench_tracking_sim.py [--cache out/sim] [--test-cache DIR] [--duration 30]
 
 Recordings: ``rugslam sim NAME --duration S`` for sim00..sim07, cached under --cache (recorded
 when missing; the simulator ray-casts, so 30 s take about 3-4 minutes each on a shared core).
@@ -95,7 +95,13 @@ def row(label: str, scene: str, s: SimScores) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cache", type=Path, default=REPO / "out" / "sim", help="folder of cached recordings")
-    ap.add_argument("--duration", type=float, default=30.0, help="s simulated per scenario")
+    ap.add_argument(
+        "--test-cache",
+        type=Path,
+        default=None,
+        help="folder of the sim00..sim02 recordings, e.g. full-length ones (default: --cache)",
+    )
+    ap.add_argument("--duration", type=float, default=30.0, help="s simulated per scenario when recording")
     ap.add_argument("--seed", type=int, default=None, help="detector seed (default: the config's)")
     args = ap.parse_args()
     t0 = time.time()
@@ -106,7 +112,8 @@ def main() -> None:
     detector = SimDetector(det_cfg)
     data = {}
     for name in TRAIN + TEST:
-        truth = recording(args.cache, name, args.duration)
+        cache = args.test_cache if (name in TEST and args.test_cache is not None) else args.cache
+        truth = recording(cache, name, args.duration)
         data[name] = (truth, detector.detect(truth))
     train = [data[n] for n in TRAIN]
     fusion_choice, fusion_cfg, fusion_grid = choose("rugslam", GRID_FUSION, base, train)
@@ -135,7 +142,7 @@ def main() -> None:
         print(row(label, "+".join(TEST), total))
     print("\n| tracker | frames/s (tracking + scoring) |\n|---|---|\n" + "\n".join(speed))
     frames = sum(len(data[n][1]) for n in TEST)
-    print(f"\n({frames} test sweeps of {args.duration:.0f} s scenarios, {time.time() - t0:.0f} s)")
+    print(f"\n({frames} test sweeps, {time.time() - t0:.0f} s)")
 
 
 if __name__ == "__main__":
