@@ -24,6 +24,7 @@ _LAZY = {
     "run_map": "rugslam.pipeline",
     "open_bag": "rugslam.io.bag_reader",
     "iter_frames": "rugslam.io.frames",
+    "find_topics": "rugslam.io.frames",
     "FusionTracker": "rugslam.objects.tracking.fusion",
     "Predictor": "rugslam.objects.prediction.predictor",
 }

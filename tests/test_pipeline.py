@@ -133,3 +133,18 @@ def test_ctrl_c_stops_after_the_sweep_in_progress(recording, tmp_path):
     run = run_map(recording / "bag", tmp_path, frames=sigint_at_7)
     assert run.interrupted and len(run.sweeps) == 7
     assert len(read_tum(tmp_path / "poses_tum.txt")) == 7
+
+
+def test_readme_library_example_runs(recording, capsys):
+    """The README's Python example, run as written on a simulated bag."""
+    from conftest import REPO
+
+    text = (REPO / "README.md").read_text()
+    code = text.split("```python\n", 1)[1].split("```", 1)[0]
+    assert '"out/demo/bag"' in code
+    code = code.replace('"out/demo/bag"', repr(str(recording / "bag")))
+    namespace: dict = {}
+    exec(compile(code, "README.md", "exec"), namespace)
+    gt = read_tum(recording / "ground_truth" / "lidar_poses_tum.txt")
+    assert evaluate(namespace["trajectory"], gt).ate.rmse < 0.025
+    assert "[[" in capsys.readouterr().out  # the 4x4 pose was printed
