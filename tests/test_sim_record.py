@@ -271,3 +271,20 @@ def test_cli_sim_demo_and_bad_name(tmp_path, capsys):
     assert main(["sim", "nosuch", "-o", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown scenario 'nosuch'" in err[0] and "sim00" in err[0]
+
+
+def test_ros1_recording_reads_back_like_mcap(tmp_path):
+    """--format ros1 writes OUT/bag/NAME.bag carrying the same clouds and images as mcap."""
+    scenario = tiny_scenario(seed=3, duration_s=0.3)
+    summary = record(scenario, tmp_path / "ros1", fmt="ros1", progress=False)
+    record(scenario, tmp_path / "mcap", progress=False)
+    assert summary.bag.suffix == ".bag" and summary.bag.is_file()
+
+    def sensor_data(bag):
+        return [(t, s, v) for t, s, v in _decoded(bag) if not isinstance(v, str)]
+
+    assert sensor_data(summary.bag) == sensor_data(tmp_path / "mcap" / "bag")
+    with open_bag(summary.bag) as ros1, open_bag(tmp_path / "mcap" / "bag") as mcap:
+        assert ros1.format == "ROS1"
+        counts = [{t: i.count for t, i in bag.topics().items()} for bag in (ros1, mcap)]
+    assert counts[0] == counts[1]
