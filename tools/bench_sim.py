@@ -4,7 +4,9 @@
 
 Runs ``rugslam.sim.record.record`` for N sweeps of SCENARIO (default sim00, 30 sweeps) into
 a temporary folder and prints the world-building time and the sweeps per second of the
-recording loop (lidar cast, camera render, IMU, labels, boxes, bag and ground-truth writes).
+recording loop (lidar cast, camera render, IMU, labels, boxes, bag and ground-truth writes),
+and the CPU seconds per sweep (world building included; every thread of the process), which
+varies much less than wall time on a shared machine.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
+import time
 
 from rugslam.sim.record import record
 from rugslam.sim.scenario import Scenario, load_scenario
@@ -31,12 +34,15 @@ def main() -> None:
         scenario = Scenario.model_validate(data)
     duration = args.sweeps / scenario.sensors.lidar.rate_hz
     with tempfile.TemporaryDirectory() as tmp:
+        cpu_s = time.process_time()
         summary = record(scenario, tmp, duration_s=duration, progress=False)
+        cpu_s = time.process_time() - cpu_s
     camera = "off" if args.no_camera else f"{scenario.sensors.camera.width}x{scenario.sensors.camera.height}"
     print(summary.format())
     print(
         f"bench_sim: {scenario.name}, {summary.sweeps} sweeps, camera {camera}, {os.cpu_count()} CPUs: "
-        f"{summary.sweeps_per_s:.2f} sweeps/s (world built in {summary.build_s:.1f} s)"
+        f"{summary.sweeps_per_s:.2f} sweeps/s (world built in {summary.build_s:.1f} s), "
+        f"{cpu_s / max(summary.sweeps, 1):.3f} CPU s/sweep (world building included)"
     )
 
 

@@ -160,7 +160,9 @@ def _first_box_hit(o: np.ndarray, d: np.ndarray, parts: np.ndarray) -> tuple[np.
         for lo, hi in parts:
             t1, t2 = (lo - o) * inv, (hi - o) * inv
             near, far = np.fmin(t1, t2), np.fmax(t1, t2)
-            t_in, t_out = near.max(axis=1), far.min(axis=1)
+            # max / min over the 3 axes, column by column: a short-axis reduction is far slower
+            t_in = np.maximum(np.maximum(near[:, 0], near[:, 1]), near[:, 2])
+            t_out = np.minimum(np.minimum(far[:, 0], far[:, 1]), far[:, 2])
             hit = (t_in <= t_out) & (t_in > 0) & (t_in < best)
             best[hit] = t_in[hit]
             axis[hit] = near[hit].argmax(axis=1)

@@ -15,7 +15,7 @@ import numpy as np
 from rugslam.sim.actors import Actors
 from rugslam.sim.robot import RobotTrajectory
 from rugslam.sim.scenario import CameraSpec
-from rugslam.sim.world import World, texture01
+from rugslam.sim.world import World
 from rugslam.types import CameraInfo, Image, SemanticClass
 
 #: Albedo (RGB, 0..1) per class.
@@ -30,11 +30,16 @@ ALBEDO = {
 _ALBEDO_LUT = np.zeros((256, 3), np.float32)
 for _cls, _rgb in ALBEDO.items():
     _ALBEDO_LUT[int(_cls)] = _rgb
+_ALBEDO_LUT_T = np.ascontiguousarray(_ALBEDO_LUT.T)  # (3, 256), channel-major
 _SKY_HORIZON = np.array([0.78, 0.84, 0.90], np.float32)
 _SKY_ZENITH = np.array([0.33, 0.52, 0.85], np.float32)
 _AMBIENT = 0.35
 #: Points nearer than this (m) to the image plane are not projected.
 NEAR_M = 0.05
+#: Rows per matrix product: small enough (rows * 9 multiply-adds) that OpenBLAS keeps it on one
+#: thread, as waking a second one costs far more than the product on a busy machine. Each row
+#: is computed the same way in a block as in the whole, so the values are unchanged.
+_ROWS_PER_PRODUCT = 16384
 
 
 @dataclass
@@ -65,12 +70,12 @@ class Camera:
     ) -> Rendering:
         """The image taken at simulated time ``t_s``, stamped ``stamp_ns``."""
         T = robot.poses(t_s)[0] @ self.T_base_camera
-        dirs = self._rays @ np.ascontiguousarray(T[:3, :3].T, dtype=np.float32)
+        dirs = _rotate_rows(self._rays, np.ascontiguousarray(T[:3, :3].T, dtype=np.float32))
         static = world.cast(np.broadcast_to(T[:3, 3], dirs.shape), dirs)
         distance = static.distance
-        semantic = static.semantic.copy()
+        semantic = static.semantic  # a fresh array: safe to overwrite
         normal = static.normal.copy()
-        texture = (0.8 + 0.4 * texture01(static.triangle)).astype(np.float32)
+        texture = (0.8 + 0.4 * static.texture).astype(np.float32)
         seen = np.full(len(dirs), -1, np.int64)
 
         centres, yaws = actors.boxes(np.array([t_s]))
@@ -84,19 +89,26 @@ class Camera:
         normal[pix] = moving.normal[front]
         texture[pix] = 1.0
 
-        # Lambert with the face turned towards the camera, ambient, haze towards the sky
+        # Lambert with the face turned towards the camera, ambient, haze towards the sky. Colours
+        # are channel-major (3, N): the same arithmetic as (N, 3), in long contiguous loops.
         towards_sun = normal @ self._sun
         lit = np.where(np.einsum("ij,ij->i", normal, dirs) > 0, -towards_sun, towards_sun)
         light = _AMBIENT + (1 - _AMBIENT) * np.clip(lit, 0.0, None)
-        surface = _ALBEDO_LUT[semantic] * (texture * light)[:, None]
-        up = np.clip(dirs[:, 2:3], 0.0, 1.0)
-        sky = _SKY_HORIZON + up * (_SKY_ZENITH - _SKY_HORIZON)
+        surface = np.take(_ALBEDO_LUT_T, semantic, axis=1)
+        surface *= texture * light
+        up = np.clip(dirs[:, 2], 0.0, 1.0)
+        sky = _SKY_HORIZON[:, None] + up * (_SKY_ZENITH - _SKY_HORIZON)[:, None]
         hit = np.isfinite(distance)
         haze = np.zeros(len(dirs), np.float32)
         haze[hit] = np.exp(-distance[hit] / self.spec.fog_distance_m)
-        rgb = sky + haze[:, None] * (surface - sky)
+        surface -= sky
+        surface *= haze
+        rgb = np.add(sky, surface, out=sky)
         shape = (self.spec.height, self.spec.width)
-        pixels = (np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8).reshape(*shape, 3)
+        np.clip(rgb, 0, 1, out=rgb)
+        rgb *= 255
+        rgb += 0.5
+        pixels = np.ascontiguousarray(rgb.astype(np.uint8).T).reshape(*shape, 3)
         return Rendering(Image(stamp_ns, pixels, "rgb8", "camera"), seen.reshape(shape), T)
 
     def _actor_pixels(self, centres: np.ndarray, actors: Actors, T_map_camera: np.ndarray) -> np.ndarray:
@@ -145,3 +157,12 @@ class Camera:
             return np.r_[lo, hi] if np.all(hi >= lo) else None
         v, u = np.nonzero(mask)
         return np.array([u.min(), v.min(), u.max(), v.max()], dtype=np.float64) if len(u) else None
+
+
+def _rotate_rows(vectors: np.ndarray, R_T: np.ndarray) -> np.ndarray:
+    """``vectors @ R_T`` for row vectors (N, 3) float32, in blocks of :data:`_ROWS_PER_PRODUCT` rows."""
+    out = np.empty(vectors.shape, vectors.dtype)
+    for start in range(0, len(vectors), _ROWS_PER_PRODUCT):
+        stop = start + _ROWS_PER_PRODUCT
+        np.matmul(vectors[start:stop], R_T, out=out[start:stop])
+    return out

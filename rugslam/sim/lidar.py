@@ -18,7 +18,7 @@ import numpy as np
 from rugslam.sim.actors import Actors
 from rugslam.sim.robot import RobotTrajectory
 from rugslam.sim.scenario import LidarSpec
-from rugslam.sim.world import World, texture01
+from rugslam.sim.world import World
 from rugslam.types import SemanticClass, Sweep
 
 #: Diffuse reflectivity per class (unitless, 0..1): the intensity before the incidence term.
@@ -83,6 +83,11 @@ class Lidar:
             ],
             axis=-1,
         )  # (C, B, 3) unit, lidar frame
+        # per-ray tables, ray r = column * beams + beam, built once
+        self._column = np.repeat(columns, spec.beams)
+        self._ray_time_s = self.column_offsets_s[self._column].astype(np.float32)
+        self._ring = np.tile(np.arange(spec.beams, dtype=np.uint16), spec.columns)
+        self._directions_flat = self.directions.reshape(-1, 3)
 
     def scan(
         self,
@@ -95,13 +100,12 @@ class Lidar:
     ) -> LidarScan:
         """The sweep that starts at ``start_s`` (s of simulated time), stamped ``stamp_ns``."""
         spec = self.spec
-        n_col, n_beam = spec.columns, spec.beams
+        n_beam = spec.beams
         times = start_s + self.column_offsets_s
         poses = robot.poses(times) @ self.T_base_lidar  # (C, 4, 4) T_map_lidar per column
         dirs_grouped = np.matmul(self.directions, np.swapaxes(poses[:, :3, :3], 1, 2))  # (C, B, 3) in map
         dirs_map = dirs_grouped.reshape(-1, 3)
-        column = np.repeat(np.arange(n_col), n_beam)
-        origins = poses[column, :3, 3]
+        origins = np.repeat(poses[:, :3, 3], n_beam, axis=0)
 
         static = world.cast(origins, dirs_map)
         centres, yaws = actors.boxes(times)
@@ -119,19 +123,19 @@ class Lidar:
         keep &= distance + noise > 0
 
         cos_incidence = np.abs((normal * dirs_map).sum(axis=1))
-        texture = np.where(on_actor, 1.0, 0.85 + 0.3 * texture01(static.triangle))
+        texture = np.where(on_actor, 1.0, 0.85 + 0.3 * static.texture)
         intensity = 255.0 * _REFLECTIVITY_LUT[semantic] * cos_incidence * texture * (1 + speckle)
 
         idx = np.flatnonzero(keep)
-        beam = idx % n_beam
-        xyz = (self.directions.reshape(-1, 3)[idx] * (distance[idx] + noise[idx])[:, None]).astype(np.float32)
+        xyz = self._directions_flat[idx]
+        xyz *= (distance[idx] + noise[idx])[:, None]
         sweep = Sweep(
             stamp_ns=stamp_ns,
-            xyz=xyz.astype(np.float64),
-            time=self.column_offsets_s[column[idx]].astype(np.float32),
+            xyz=xyz.astype(np.float32).astype(np.float64),  # float32, as the cloud carries it
+            time=self._ray_time_s[idx],
             intensity=np.clip(intensity[idx], 0, 255).astype(np.float32),
-            ring=beam.astype(np.uint16),
+            ring=self._ring[idx],
             frame_id="lidar",
         )
         actor = np.where(on_actor, moving.index, -1)[idx]
-        return LidarScan(sweep, semantic[idx], actor, column[idx])
+        return LidarScan(sweep, semantic[idx], actor, self._column[idx])

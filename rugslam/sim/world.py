@@ -31,6 +31,7 @@ class StaticHits:
     obj: np.ndarray  # (N,) index of the object within its class (-1: none)
     normal: np.ndarray  # (N, 3) float32 unit face normal in map
     triangle: np.ndarray  # (N,) face index over all meshes (for per-face texture), -1 where nothing was hit
+    texture: np.ndarray  # (N,) texture01 of the face hit (of id -1 where nothing was hit)
 
 
 @dataclass
@@ -69,11 +70,14 @@ class World:
             self.objects_per_class[layer.semantic] = (
                 self.objects_per_class.get(layer.semantic, 0) + int(layer.owner.max()) + 1
             )
-        # geometry id -> class; (offset of geometry id + primitive id) -> object within the class
+        # geometry id -> class; row = offset of geometry id + primitive id -> object within the class
         self._semantic = np.array(semantic + [0], np.int64)  # last entry: no hit
         self._offset = np.array(offsets + [0], np.int64)
         self._owner = np.concatenate(owners + [np.array([NO_HIT])])
         self.triangles = len(self._owner) - 1
+        # per face row, the last one standing for no hit: class, and texture01 (of id -1 for no hit)
+        self._row_semantic = np.repeat(self._semantic, [len(o) for o in owners] + [1])
+        self._texture = texture01(np.r_[np.arange(self.triangles), NO_HIT])
 
     def cast(self, origins: np.ndarray, directions: np.ndarray) -> StaticHits:
         """First hits of rays from ``origins`` (N, 3) along unit ``directions`` (N, 3), in map."""
@@ -83,15 +87,15 @@ class World:
         result = self.scene.cast_rays(o3d.core.Tensor(rays))
         distance = result["t_hit"].numpy().astype(np.float64)
         hit = np.isfinite(distance)
-        geometry = np.where(hit, result["geometry_ids"].numpy(), len(self._semantic) - 1).astype(np.int64)
-        primitive = np.where(hit, result["primitive_ids"].numpy(), 0).astype(np.int64)
-        owner_row = np.where(hit, self._offset[geometry] + primitive, len(self._owner) - 1)
+        geometry = np.minimum(result["geometry_ids"].numpy(), len(self._offset) - 1)  # no hit: INVALID_ID
+        row = np.where(hit, self._offset[geometry] + result["primitive_ids"].numpy(), len(self._owner) - 1)
         return StaticHits(
             distance=distance,
-            semantic=self._semantic[geometry],
-            obj=self._owner[owner_row],
+            semantic=self._row_semantic[row],
+            obj=self._owner[row],
             normal=result["primitive_normals"].numpy(),
-            triangle=np.where(hit, owner_row, NO_HIT),
+            triangle=np.where(hit, row, NO_HIT),
+            texture=self._texture[row],
         )
 
 
