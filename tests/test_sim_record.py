@@ -219,17 +219,25 @@ def test_same_seed_same_run_other_seed_other_run(tmp_path):
     assert gt_a["lidar_poses_tum.txt"] != gt_c["lidar_poses_tum.txt"]
 
 
-def test_failed_run_leaves_no_final_files(tmp_path, monkeypatch):
+def _at_third_sweep(monkeypatch, action) -> None:
+    """Run ``action()`` while the recorder labels its third sweep."""
     calls = {"n": 0}
     original = record_module._labels
 
-    def failing(sim, scan):
+    def labels(sim, scan):
         calls["n"] += 1
         if calls["n"] == 3:
-            raise KeyboardInterrupt  # a hard abort (second Ctrl-C) or any exception
+            action()
         return original(sim, scan)
 
-    monkeypatch.setattr(record_module, "_labels", failing)
+    monkeypatch.setattr(record_module, "_labels", labels)
+
+
+def test_failed_run_leaves_no_final_files(tmp_path, monkeypatch):
+    def abort():
+        raise KeyboardInterrupt  # a hard abort (second Ctrl-C) or any exception
+
+    _at_third_sweep(monkeypatch, abort)
     with pytest.raises(KeyboardInterrupt):
         record(tiny_scenario(duration_s=0.5), tmp_path / "out", progress=False)
     assert not (tmp_path / "out" / "bag").exists() and not (tmp_path / "out" / "ground_truth").exists()
@@ -241,16 +249,7 @@ def test_ctrl_c_keeps_a_consistent_prefix(tmp_path, monkeypatch):
     import os
     import signal
 
-    calls = {"n": 0}
-    original = record_module._labels
-
-    def interrupting(sim, scan):
-        calls["n"] += 1
-        if calls["n"] == 3:
-            os.kill(os.getpid(), signal.SIGINT)
-        return original(sim, scan)
-
-    monkeypatch.setattr(record_module, "_labels", interrupting)
+    _at_third_sweep(monkeypatch, lambda: os.kill(os.getpid(), signal.SIGINT))
     summary = record(tiny_scenario(duration_s=0.6), tmp_path / "out", progress=False)
     assert summary.interrupted and summary.sweeps == 3
     gt = tmp_path / "out" / "ground_truth"
