@@ -11,3 +11,11 @@ class BagError(RugslamError):
 
 class ConfigError(RugslamError):
     """A configuration file is malformed or names an unknown parameter."""
+
+
+class OutputError(RugslamError):
+    """An output path that cannot take the run's outputs (a file, under a file, not writable)."""
+
+
+class UsageError(RugslamError):
+    """A command-line value out of its range (checked before any work)."""

@@ -1,0 +1,276 @@
+"""A run's outputs as one set: readers find the previous complete set or the new one, never a mix.
+
+How (the choice, and why)
+-------------------------
+The run writes every output into a staging folder ``.<OUT name>.<random>.tmp`` beside OUT
+(same file system, so renames are atomic). Nothing under OUT changes while the run works. On
+commit, the set moves in by renames, journalled so that it can always be finished:
+
+1. ``.rugslam-set.json`` (the manifest: the names of the set's entries) is written into the
+   staging folder, then the commit journal ``COMMITTING`` (the names to move in, and the old
+   set's names to move out). Once the journal exists the new set is complete and decided.
+2. The old manifest leaves OUT first; then each old entry is renamed aside (into the staging
+   folder) and its new one renamed in; entries of the old set that the new set lacks leave
+   too; the new manifest comes in last. Then the staging folder (with the old set) is removed.
+
+OUT itself is never replaced, so files in OUT that are not the run's (a ``map/`` folder a
+user put beside a simulated ``bag/``, or the bag a map is made from) are never touched. A
+whole-folder swap would delete them, which is why this is per entry.
+
+While the journal is being carried out (a few renames), SIGINT and SIGTERM are blocked, so a
+second Ctrl-C waits until the set is whole. Only SIGKILL or power loss can stop it midway;
+then the next run that opens an output set on OUT (or :func:`recover`) finds the journal
+beside OUT, sees its owner is dead and finishes the commit (roll forward). A staging folder
+without a journal is an unfinished run and is removed. Readers that want certainty check
+:func:`read_manifest`: no manifest means the folder is not a committed set (or a commit is
+being finished).
+
+Files are not fsynced: the guarantee is against the process dying, not the machine.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import tempfile
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from types import TracebackType
+
+from rugslam.errors import OutputError
+from rugslam.io.files import OWNER_FILE, make_temp_dir, release_temp_dir, remove_stale_temps, stale_temps
+
+MANIFEST = ".rugslam-set.json"
+JOURNAL = "COMMITTING"
+_ASIDE = ".old"  # inside the staging folder: the old set's entries on their way out
+
+
+# ---------------------------------------------------------------------------------------
+# validating an output path before the work
+
+
+def _first_existing(path: Path) -> Path:
+    while not path.exists() and not path.is_symlink() and path != path.parent:
+        path = path.parent
+    return path
+
+
+def _folder_problem(real: Path) -> str | None:
+    """Why folder ``real`` (a resolved path) cannot take outputs, or None; creates its parents."""
+    if real.name == "":
+        return "a file system root cannot hold an output set; name a folder"
+    if real.exists() and not real.is_dir():
+        return "is a file, not a folder"
+    # the staging folder is made beside it, and entries are renamed into it
+    for folder in (real.parent, real) if real.is_dir() else (real.parent,):
+        problem = _writable_folder_problem(folder)
+        if problem:
+            return problem
+    return None
+
+
+def _writable_folder_problem(folder: Path) -> str | None:
+    """Why ``folder`` cannot take a new entry, or None; creates it if missing.
+
+    os.access says yes to root everywhere; the probe also catches read-only mounts.
+    """
+    existing = _first_existing(folder)
+    if not existing.is_dir():
+        return f"lies under {existing}, which is a file"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        if not os.access(folder, os.W_OK | os.X_OK):
+            return f"{folder} is not writable"
+        os.rmdir(tempfile.mkdtemp(prefix=".rugslam-probe.", dir=folder))
+    except OSError as exc:
+        return f"cannot write there ({exc.strerror or exc})"
+    return None
+
+
+def check_output_dir(path: str | Path, option: str = "-o") -> Path:
+    """Check that folder ``path`` can take a run's outputs, before any work; returns it.
+
+    It must be a folder or not exist yet, not lie under a file, and both it and its parent
+    must be writable (the staging folder lives beside it). Missing parents are created (and a
+    probe folder made and removed in each); the folder itself is not. Raises
+    :class:`OutputError` with one line naming the option, e.g. ``-o out/x: is a file, not a
+    folder``.
+    """
+    problem = _folder_problem(Path(os.path.realpath(path)))
+    if problem:
+        raise OutputError(f"{option} {path}: {problem}")
+    return Path(path)
+
+
+def check_output_file(path: str | Path, option: str) -> Path:
+    """Check that file ``path`` can be written, before any work; returns it.
+
+    It must not be a folder nor lie under a file, and its folder must be writable.
+    """
+    real = Path(os.path.realpath(path))
+    problem = "is a folder, not a file" if real.is_dir() else _writable_folder_problem(real.parent)
+    if problem:
+        raise OutputError(f"{option} {path}: {problem}")
+    return Path(path)
+
+
+# ---------------------------------------------------------------------------------------
+# the set
+
+
+class OutputSet:
+    """Stage a run's outputs beside ``out`` and move them in as one set.
+
+    ::
+
+        with OutputSet(out) as staged:          # validates out, cleans stale temporaries
+            (staged / "poses_tum.txt").write_text(...)
+            write_pcd(staged / "map.pcd", points)
+        # committed here: OUT holds the whole new set
+
+    Leaving the block normally commits (or call :meth:`commit` earlier). Leaving it by an
+    exception, KeyboardInterrupt included, removes the staging folder: OUT keeps its previous
+    set untouched and the exception propagates. ``staged.path`` is the staging folder;
+    ``staged / name`` a path in it.
+    """
+
+    def __init__(self, out: str | Path, option: str = "-o") -> None:
+        self.out = Path(out)
+        self.option = option
+        self.path: Path | None = None
+        self.committed = False
+
+    # -- lifecycle ---------------------------------------------------------------------
+
+    def __enter__(self) -> OutputSet:
+        check_output_dir(self.out, self.option)
+        real = Path(os.path.realpath(self.out))
+        recover(real)
+        real.mkdir(exist_ok=True)
+        self.path = make_temp_dir(real)
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc_type is None and not self.committed:
+            self.commit()
+        else:
+            self.discard()
+
+    def __truediv__(self, name: str) -> Path:
+        return self._staging() / name
+
+    def _staging(self) -> Path:
+        if self.path is None:
+            raise RuntimeError("OutputSet is not open: use it as `with OutputSet(out) as staged:`")
+        return self.path
+
+    # -- ending ------------------------------------------------------------------------
+
+    def commit(self) -> list[str]:
+        """Move the staged entries into OUT as one set; returns the set's entry names."""
+        staging = self._staging()
+        real = Path(os.path.realpath(self.out))
+        entries = sorted(p.name for p in staging.iterdir() if p.name != OWNER_FILE)
+        manifest = {"entries": entries}
+        (staging / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+        old = read_manifest(real) or []
+        journal = {"entries": [*entries, MANIFEST], "replaces": sorted(set(old) - set(entries))}
+        tmp_journal = staging / f".{JOURNAL}.part"
+        tmp_journal.write_text(json.dumps(journal) + "\n")
+        with _signals_deferred():
+            os.replace(tmp_journal, staging / JOURNAL)  # from here on the commit is decided
+            _roll_forward(staging, real)
+            release_temp_dir(staging)
+        self.committed = True
+        return entries
+
+    def discard(self) -> None:
+        """Drop the staged entries; OUT keeps what it had."""
+        if self.path is not None and not self.committed:
+            release_temp_dir(self.path)
+
+
+@contextmanager
+def output_set(out: str | Path, option: str = "-o") -> Iterator[OutputSet]:
+    """``with output_set(out) as staged:`` the same as ``with OutputSet(out) as staged:``."""
+    with OutputSet(out, option) as staged:
+        yield staged
+
+
+# ---------------------------------------------------------------------------------------
+# commit journal, recovery, reading
+
+
+def read_manifest(out: str | Path) -> list[str] | None:
+    """Entry names of the committed set in ``out``; None where ``out`` holds no committed set."""
+    try:
+        data = json.loads((Path(out) / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    entries = data.get("entries") if isinstance(data, dict) else None
+    if not isinstance(entries, list):
+        return None
+    # plain names only: a hand-edited manifest must not move anything outside OUT
+    return [str(e) for e in entries if str(e) not in ("", ".", "..") and "/" not in str(e)]
+
+
+def recover(out: str | Path) -> list[Path]:
+    """Finish or remove what killed runs left beside ``out``; returns the folders handled.
+
+    A staging folder with a commit journal is rolled forward (its set moves in); one without
+    is an unfinished run and is removed. Live runs' folders are left alone.
+    """
+    real = Path(os.path.realpath(out))
+    handled = []
+    for tmp in stale_temps(real.parent, real.name):
+        if (tmp / JOURNAL).is_file():
+            real.mkdir(exist_ok=True)
+            _roll_forward(tmp, real)
+        shutil.rmtree(tmp, ignore_errors=True)
+        handled.append(tmp)
+    # temporaries of single entries (atomic_path) inside OUT, e.g. `.bag.x1y2z3ab.tmp`
+    handled += remove_stale_temps(real) if real.is_dir() else []
+    return handled
+
+
+def _roll_forward(staging: Path, out: Path) -> None:
+    """Carry out the journal in ``staging``; every step may be repeated after a kill."""
+    journal = json.loads((staging / JOURNAL).read_text())
+    entries = [e for e in journal["entries"] if e != MANIFEST]
+    aside = staging / _ASIDE
+    aside.mkdir(exist_ok=True)
+    if (staging / MANIFEST).exists():  # not moved in yet: the old manifest goes first
+        _move_aside(out / MANIFEST, aside)
+    for name in journal["replaces"]:
+        _move_aside(out / name, aside)
+    for name in entries:
+        if os.path.lexists(staging / name):  # not moved in yet
+            _move_aside(out / name, aside)
+            os.rename(staging / name, out / name)
+    if (staging / MANIFEST).exists():
+        os.replace(staging / MANIFEST, out / MANIFEST)
+
+
+def _move_aside(path: Path, aside: Path) -> None:
+    if os.path.lexists(path):
+        os.rename(path, aside / path.name)
+
+
+@contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """SIGINT and SIGTERM wait (are blocked) inside the block; delivered when it ends."""
+    blockable = hasattr(signal, "pthread_sigmask") and threading.current_thread() is threading.main_thread()
+    if not blockable:
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
