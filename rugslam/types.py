@@ -8,6 +8,7 @@ boundary.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -162,6 +163,21 @@ class Box3D:
     size: np.ndarray  # (3,) length (along heading), width, height, metres
     yaw: float  # rad, heading about +z
 
+    def as_row(self) -> np.ndarray:
+        """(7,) ``x, y, z, yaw, l, w, h``: the row of a box array (rugslam.geometry)."""
+        return np.r_[np.asarray(self.center, float)[:3], float(self.yaw), np.asarray(self.size, float)[:3]]
+
+    @staticmethod
+    def from_row(row: np.ndarray) -> Box3D:
+        """The record of a box-array row ``x, y, z, yaw, l, w, h``."""
+        row = np.asarray(row, float)
+        return Box3D(center=row[:3].copy(), size=row[4:7].copy(), yaw=float(row[3]))
+
+
+def box_rows(boxes: Sequence[Box3D]) -> np.ndarray:
+    """(N, 7) box array from Box3D records."""
+    return np.array([b.as_row() for b in boxes], float).reshape(-1, 7)
+
 
 @dataclass
 class Detection:
@@ -199,3 +215,64 @@ class TrackedObject:
     box: Box3D  # in the tracking frame (world when poses are given, else the sensor frame)
     velocity: np.ndarray  # (3,) m/s in the tracking frame
     box2d: np.ndarray | None = None  # (4,) u_min, v_min, u_max, v_max, pixels
+
+
+@dataclass
+class FrameDetections:
+    """One frame's detections: lidar boxes and image boxes (image boxes may be absent).
+
+    ``image_boxes`` None means the frame has no image (lidar-only frame); an empty (0, 4)
+    array means an image in which nothing was detected.
+    """
+
+    stamp_ns: int
+    boxes: np.ndarray  # (N, 7) x, y, z, yaw, l, w, h in the sensor frame (m, rad)
+    scores: np.ndarray  # (N,)
+    classes: np.ndarray  # (N,) int class ids
+    image_boxes: np.ndarray | None = None  # (K, 4) u_min, v_min, u_max, v_max, px
+    image_scores: np.ndarray | None = None  # (K,)
+
+    @staticmethod
+    def from_detections(
+        stamp_ns: int, lidar: Sequence[Detection], image: Sequence[Detection] | None
+    ) -> FrameDetections:
+        """From Detection records (e.g. a simulated detector's): 3D ones from lidar, 2D from the image."""
+        with_box = [d for d in lidar if d.box is not None]
+        frame = FrameDetections(
+            stamp_ns,
+            box_rows([d.box for d in with_box]),
+            np.array([d.score for d in with_box], float),
+            np.array([d.class_id for d in with_box], np.int64),
+        )
+        if image is not None:
+            with_2d = [d for d in image if d.box2d is not None]
+            frame.image_boxes = np.array([d.box2d for d in with_2d], float).reshape(-1, 4)
+            frame.image_scores = np.array([d.score for d in with_2d], float)
+        return frame
+
+
+@dataclass
+class TrackReport:
+    """Tracks reported in one frame."""
+
+    stamp_ns: int
+    ids: np.ndarray  # (M,) int64
+    boxes: np.ndarray  # (M, 7) in the tracking frame
+    velocities: np.ndarray  # (M, 3) m/s
+    scores: np.ndarray  # (M,)
+    classes: np.ndarray  # (M,)
+    box2d: np.ndarray  # (M, 4) px, NaN where no image box
+
+    def records(self) -> list[TrackedObject]:
+        out = []
+        for i in range(len(self.ids)):
+            box2d = None if np.isnan(self.box2d[i]).any() else self.box2d[i].copy()
+            b = self.boxes[i]
+            box = Box3D.from_row(b)
+            out.append(
+                TrackedObject(
+                    self.stamp_ns, int(self.ids[i]), int(self.classes[i]), float(self.scores[i]), box,
+                    self.velocities[i].copy(), box2d,
+                )
+            )  # fmt: skip
+        return out

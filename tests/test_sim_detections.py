@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from rugslam.config import SimDetectorConfig
+from rugslam.geometry import transform_boxes
 from rugslam.objects.detection.sim_detections import SimDetector, lidar_detect_probability, perfect
 from rugslam.objects.detection.sim_truth import SimCamera, SimObjects, SimTruth, SimTruthError, read_objects
-from rugslam.objects.tracking.frames import transform_boxes
 from rugslam.sim.groundtruth import OBJECTS_HEADER, ObjectRow
 from rugslam.types import SemanticClass
 

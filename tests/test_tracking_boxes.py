@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
+from rugslam.geometry import wrap_angle
 from rugslam.io import kitti_tracking as kt
 from rugslam.objects.tracking.boxes import corners_3d, giou_3d, iou_3d
 from rugslam.objects.tracking.kalman import KalmanBank
@@ -28,7 +29,7 @@ def test_kitti_box_conversion_round_trip_and_projection(shared_data):
     ground = kt.camera_to_ground(det.dims, det.loc, det.rotation_y)
     dims, loc, ry = kt.ground_to_camera(ground)
     assert np.allclose(dims, det.dims) and np.allclose(loc, det.loc)
-    assert np.allclose(kt.wrap_angle(ry - det.rotation_y), 0, atol=1e-9)
+    assert np.allclose(wrap_angle(ry - det.rotation_y), 0, atol=1e-9)
     # the detector's own 2D boxes are its 3D boxes projected with P2 (and clipped to the image)
     calib = kt.read_calib(root / "calib/0000.txt")
     uv, front = calib.project_camera(corners_3d(ground[:20]).reshape(-1, 3) @ kt.R_GROUND_CAM)

@@ -9,11 +9,12 @@ import pytest
 
 from rugslam.config import SimDetectorConfig, TrackingConfig
 from rugslam.eval import mot
+from rugslam.eval.tracking_sim import score
+from rugslam.geometry import transform_boxes
 from rugslam.objects.detection import SimDetector, read_truth
 from rugslam.objects.detection.sim_detections import perfect
 from rugslam.objects.tracking import boxes as bx
-from rugslam.objects.tracking.frames import transform_boxes
-from rugslam.objects.tracking.sim import score, track_ab3dmot, track_fusion
+from rugslam.objects.tracking.sim import track_ab3dmot, track_fusion
 from rugslam.sim.record import record
 from rugslam.types import DYNAMIC_CLASSES
 from tests.sim_helpers import tiny_scenario

@@ -28,8 +28,9 @@ import time
 from pathlib import Path
 
 from rugslam.config import TrackingConfig
+from rugslam.eval.tracking_sim import SimScores, score
 from rugslam.objects.detection import SimDetector, SimTruth, read_truth
-from rugslam.objects.tracking.sim import SimScores, score, track_ab3dmot, track_fusion
+from rugslam.objects.tracking.sim import track_ab3dmot, track_fusion
 from rugslam.types import DYNAMIC_CLASSES
 
 REPO = Path(__file__).resolve().parents[1]

@@ -31,6 +31,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from rugslam.errors import RugslamError
+from rugslam.objects.tracking.association import min_cost_matching
 
 
 class MotInputError(RugslamError):
@@ -132,24 +133,6 @@ class Identity:
 
 # ---------------------------------------------------------------------------------------
 # matching
-
-
-def min_cost_matching(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Hungarian matching over the finite entries of ``cost`` (NaN/inf = forbidden pair).
-
-    Forbidden pairs get a cost larger than any sum of allowed ones, so the solver first
-    maximises the number of allowed matches, then minimises their total; forbidden pairs it
-    still returns are dropped.
-    """
-    if cost.size == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    valid = np.isfinite(cost)
-    if not valid.any():
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    big = 1.0 + 2.0 * (np.abs(cost[valid]).sum() + 1.0)
-    rows, cols = linear_sum_assignment(np.where(valid, cost, big))
-    keep = valid[rows, cols]
-    return rows[keep].astype(np.int64), cols[keep].astype(np.int64)
 
 
 @dataclass

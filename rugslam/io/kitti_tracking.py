@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from rugslam.errors import RugslamError
+from rugslam.geometry import wrap_angle
 from rugslam.io.files import atomic_write_text
 
 #: KITTI image_02 size used to clip projected boxes when a sequence gives no image (px).
@@ -237,11 +238,6 @@ def ground_to_camera(boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     dims = np.column_stack([boxes[:, 6], boxes[:, 5], boxes[:, 4]])
     loc = centre + np.column_stack([np.zeros(len(boxes)), dims[:, 0] / 2, np.zeros(len(boxes))])
     return dims, loc, wrap_angle(-boxes[:, 3] - np.pi / 2)
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray:
-    """Angles wrapped to [-pi, pi)."""
-    return (np.asarray(a, float) + np.pi) % (2 * np.pi) - np.pi
 
 
 # ---------------------------------------------------------------------------------------

@@ -10,23 +10,13 @@ latest optimised poses, and the exported map is drawn from them.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from rugslam.geometry import rotation_angle, transform_points
 from rugslam.types import NS_PER_S
-
-
-def rotation_angle(R: np.ndarray) -> float:
-    """rad, the angle of a rotation matrix."""
-    return math.acos(float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
-
-
-def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(N, 3) float64 points ``T @ p``."""
-    return np.asarray(points, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
 
 
 @dataclass(frozen=True)

@@ -10,25 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-_BITS = 21  # per axis: +-2^20 voxels, e.g. +-524 km at 0.5 m
-_OFFSET = 1 << (_BITS - 1)
-
-
-def voxel_keys(points: np.ndarray, voxel_m: float) -> np.ndarray:
-    """One int64 hash per point: its voxel's integer coordinates packed 21 bits an axis."""
-    ijk = np.floor(points / voxel_m).astype(np.int64) + _OFFSET
-    return (ijk[:, 0] << (2 * _BITS)) | (ijk[:, 1] << _BITS) | ijk[:, 2]
-
-
-def first_per_voxel(keys: np.ndarray, limit: int) -> np.ndarray:
-    """Boolean mask keeping, in each voxel, the first ``limit`` points in input order."""
-    order = np.argsort(keys, kind="stable")
-    sorted_keys = keys[order]
-    starts = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
-    group_start = np.repeat(starts, np.diff(np.r_[starts, len(keys)]))
-    keep = np.zeros(len(keys), bool)
-    keep[order] = (np.arange(len(keys)) - group_start) < limit
-    return keep
+from rugslam.geometry import first_per_voxel, voxel_keys
 
 
 class LocalMap:

@@ -23,10 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from rugslam.config import SimDetectorConfig
+from rugslam.geometry import transform_points, wrap_angle, yaw_of
 from rugslam.objects.detection.sim_truth import SimObjects, SimTruth
 from rugslam.objects.tracking import boxes as bx
-from rugslam.objects.tracking.frames import FrameDetections
-from rugslam.types import DYNAMIC_CLASSES, Box3D, Detection
+from rugslam.types import DYNAMIC_CLASSES, Box3D, Detection, FrameDetections
 
 
 @dataclass
@@ -66,10 +66,6 @@ def perfect(cfg: SimDetectorConfig | None = None) -> SimDetectorConfig:
     return (cfg or SimDetectorConfig()).model_copy(update=dict.fromkeys(NOISE_FIELDS, 0.0))
 
 
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
-
-
 def map_to_lidar(boxes_map: np.ndarray, T_map_lidar: np.ndarray) -> np.ndarray:
     """Boxes (N, 7) from ``map`` into the lidar frame; the inverse of ``frames.transform_boxes``.
 
@@ -77,8 +73,8 @@ def map_to_lidar(boxes_map: np.ndarray, T_map_lidar: np.ndarray) -> np.ndarray:
     """
     T_lidar_map = np.linalg.inv(T_map_lidar)
     out = np.array(boxes_map, float, copy=True).reshape(-1, 7)
-    out[:, :3] = out[:, :3] @ T_lidar_map[:3, :3].T + T_lidar_map[:3, 3]
-    out[:, bx.YAW] = wrap_angle(out[:, bx.YAW] - np.arctan2(T_map_lidar[1, 0], T_map_lidar[0, 0]))
+    out[:, :3] = transform_points(T_lidar_map, out[:, :3])
+    out[:, bx.YAW] = wrap_angle(out[:, bx.YAW] - yaw_of(T_map_lidar))
     return out
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from rugslam.errors import RugslamError
-from rugslam.objects.tracking.frames import Projector
+from rugslam.objects.tracking.projection import Projector
 from rugslam.types import SemanticClass
 
 OBJECTS_HEADER = (

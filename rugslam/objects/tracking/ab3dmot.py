@@ -23,18 +23,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from rugslam.config import TrackingConfig
+from rugslam.geometry import transform_boxes, wrap_angle
 from rugslam.objects.tracking import boxes as bx
 from rugslam.objects.tracking.association import gated_assignment
-from rugslam.objects.tracking.frames import (
-    FrameDetections,
-    Projector,
-    TrackReport,
-    projected_box2d,
-    transform_boxes,
-    world_projector,
-)
 from rugslam.objects.tracking.kalman import KalmanBank
 from rugslam.objects.tracking.lifecycle import Lifecycle
+from rugslam.objects.tracking.projection import Projector, projected_box2d, world_projector
+from rugslam.types import FrameDetections, TrackReport
 
 
 @dataclass
@@ -49,10 +44,6 @@ class Ab3dmotSettings:
         """The class's entry of ``cfg.classes`` (KITTI car and pedestrian: AB3DMOT's published values)."""
         c = cfg.for_class(class_name)
         return Ab3dmotSettings(cfg.ab3dmot_metric, c.ab3dmot_threshold, c.ab3dmot_min_hits, c.ab3dmot_max_age)
-
-
-def wrap(a: np.ndarray) -> np.ndarray:
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 class Ab3dmot:
@@ -70,7 +61,7 @@ class Ab3dmot:
     def step(self, det: FrameDetections, T_world_sensor: np.ndarray | None = None) -> TrackReport:
         """One frame; with ``T_world_sensor`` the boxes are tracked in the world frame."""
         self.kf.predict(1.0)
-        self.kf.x[:, bx.YAW] = wrap(self.kf.x[:, bx.YAW])
+        self.kf.x[:, bx.YAW] = wrap_angle(self.kf.x[:, bx.YAW])
         pred = self.kf.x[:, :7]
         boxes = np.asarray(det.boxes, float).reshape(-1, 7)
         if T_world_sensor is not None:
@@ -80,12 +71,12 @@ class Ab3dmot:
 
         z = boxes[cols].copy()
         # orientation correction: flip the state's heading when the measurement points backwards
-        diff = wrap(z[:, bx.YAW] - self.kf.x[rows, bx.YAW])
+        diff = wrap_angle(z[:, bx.YAW] - self.kf.x[rows, bx.YAW])
         flip = np.abs(diff) > np.pi / 2
-        self.kf.x[rows[flip], bx.YAW] = wrap(self.kf.x[rows[flip], bx.YAW] + np.pi)
-        z[:, bx.YAW] = self.kf.x[rows, bx.YAW] + wrap(z[:, bx.YAW] - self.kf.x[rows, bx.YAW])
+        self.kf.x[rows[flip], bx.YAW] = wrap_angle(self.kf.x[rows[flip], bx.YAW] + np.pi)
+        z[:, bx.YAW] = self.kf.x[rows, bx.YAW] + wrap_angle(z[:, bx.YAW] - self.kf.x[rows, bx.YAW])
         self.kf.update(rows, z)
-        self.kf.x[:, bx.YAW] = wrap(self.kf.x[:, bx.YAW])
+        self.kf.x[:, bx.YAW] = wrap_angle(self.kf.x[:, bx.YAW])
 
         measured = np.zeros(len(pred), bool)
         measured[rows] = True

@@ -1,10 +1,27 @@
-"""Gated Hungarian assignment: the one matching step every tracker here uses."""
+"""Gated Hungarian assignment: the one matching step every tracker (and the metrics) use."""
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
-from rugslam.eval.mot import min_cost_matching
+
+def min_cost_matching(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hungarian matching over the finite entries of ``cost`` (NaN/inf = forbidden pair).
+
+    Forbidden pairs get a cost larger than any sum of allowed ones, so the solver first
+    maximises the number of allowed matches, then minimises their total; forbidden pairs it
+    still returns are dropped.
+    """
+    if cost.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    valid = np.isfinite(cost)
+    if not valid.any():
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    big = 1.0 + 2.0 * (np.abs(cost[valid]).sum() + 1.0)
+    rows, cols = linear_sum_assignment(np.where(valid, cost, big))
+    keep = valid[rows, cols]
+    return rows[keep].astype(np.int64), cols[keep].astype(np.int64)
 
 
 def gated_assignment(cost: np.ndarray, gate: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:

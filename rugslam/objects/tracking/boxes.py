@@ -9,24 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rugslam.types import Box3D
-
 #: Columns of a box array.
 X, Y, Z, YAW, L, W, H = range(7)
-
-
-def to_array(boxes: list[Box3D]) -> np.ndarray:
-    """(N, 7) box array from Box3D records (size is length, width, height)."""
-    out = np.zeros((len(boxes), 7))
-    for i, b in enumerate(boxes):
-        out[i, :3] = b.center
-        out[i, YAW] = b.yaw
-        out[i, 4:] = b.size
-    return out
-
-
-def to_box3d(row: np.ndarray) -> Box3D:
-    return Box3D(center=np.array(row[:3], float), size=np.array(row[4:7], float), yaw=float(row[YAW]))
 
 
 def bev_corners(boxes: np.ndarray) -> np.ndarray:

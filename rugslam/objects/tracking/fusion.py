@@ -40,19 +40,12 @@ from collections.abc import Mapping
 import numpy as np
 
 from rugslam.config import TrackingConfig
+from rugslam.geometry import transform_boxes
 from rugslam.objects.tracking.association import adaptive_gate, gated_assignment, pixel_distance
-from rugslam.objects.tracking.frames import (
-    FrameDetections,
-    Projector,
-    TrackReport,
-    box_centres_2d,
-    projected_box2d,
-    transform_boxes,
-    world_projector,
-)
 from rugslam.objects.tracking.kalman import KalmanBank
 from rugslam.objects.tracking.lifecycle import Lifecycle
-from rugslam.types import NS_PER_S, SemanticClass
+from rugslam.objects.tracking.projection import Projector, box_centres_2d, projected_box2d, world_projector
+from rugslam.types import NS_PER_S, FrameDetections, SemanticClass, TrackReport
 
 #: Per-class parameters as array columns (an unset lidar_birth_min_score is +inf: never).
 PARAMS = (

@@ -16,10 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from rugslam.config import TrackingConfig
+from rugslam.geometry import wrap_angle
 from rugslam.io import kitti_tracking as kt
 from rugslam.objects.tracking.ab3dmot import Ab3dmot, Ab3dmotSettings
-from rugslam.objects.tracking.frames import FrameDetections, Projector, TrackReport, projected_box2d
 from rugslam.objects.tracking.fusion import FusionTracker
+from rugslam.objects.tracking.projection import Projector, projected_box2d
+from rugslam.types import FrameDetections, TrackReport
 
 METHODS = ("rugslam", "ab3dmot")
 FRAME_NS = 100_000_000  # KITTI tracking runs at 10 Hz
@@ -112,7 +114,7 @@ def reports_to_kitti(
                 type=np.full(n, type_name),
                 truncated=np.zeros(n),
                 occluded=np.zeros(n, int),
-                alpha=kt.wrap_angle(ry - np.arctan2(loc[:, 0], loc[:, 2])),
+                alpha=wrap_angle(ry - np.arctan2(loc[:, 0], loc[:, 2])),
                 box2d=box2d,
                 dims=dims,
                 loc=loc,
