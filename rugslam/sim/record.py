@@ -8,7 +8,10 @@ twist in base_link).
 Ground truth (see :mod:`rugslam.sim.groundtruth`): lidar_poses_tum.txt (T_map_lidar at each
 sweep stamp), imu_poses_tum.txt (T_map_imu at each IMU sample), objects.csv, labels/,
 classes.yaml, and scenario.yaml, the effective scenario (seed and duration included) that
-reproduces the run. Both folders are built under temporary names and renamed when complete.
+reproduces the run. Both folders are one output set (:class:`rugslam.io.output_set.OutputSet`):
+staged in ``.OUT.<random>.tmp`` beside OUT and moved in together when complete, so an
+interrupted or killed run leaves the previous bag and ground truth (or none), never half of
+one; the next run removes what a killed run left. Other entries of OUT are not touched.
 """
 
 from __future__ import annotations
@@ -20,9 +23,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from rugslam.config import validate
+from rugslam.errors import UsageError
 from rugslam.interrupt import StopRequest, graceful_interrupt
 from rugslam.io.bag_writer import BagWriter
-from rugslam.io.files import atomic_path
+from rugslam.io.output_set import OutputSet, check_output_dir
 from rugslam.io.poses import format_tum
 from rugslam.sim import groundtruth
 from rugslam.sim.camera import Rendering
@@ -46,7 +51,7 @@ class RecordSummary:
 
     scenario: str
     seed: int
-    duration_s: float
+    duration_s: float  # simulated time recorded (less than asked when interrupted)
     sweeps: int
     images: int
     imu_samples: int
@@ -89,35 +94,32 @@ def record(
     fmt: str = "mcap",
     progress: bool = True,
 ) -> RecordSummary:
-    """Simulate ``scenario`` (for ``duration_s``, with ``seed`` if given) into ``out_dir``."""
+    """Simulate ``scenario`` (for ``duration_s``, with ``seed`` if given) into ``out_dir``.
+
+    ``out_dir`` and the values are checked before the world is built (OutputError,
+    ConfigError, UsageError: one line each).
+    """
     started = time.perf_counter()
-    updates: dict[str, float | int] = {}
-    if seed is not None:
-        updates["seed"] = int(seed)
-    if duration_s is not None:
-        updates["duration_s"] = float(duration_s)
-    scenario = Scenario.model_validate({**scenario.model_dump(), **updates})
-    sim = build(scenario)
-    build_s = time.perf_counter() - started
-    out = Path(out_dir)
-    bag_path = out / "bag" / f"{scenario.name}.bag" if fmt == "ros1" else out / "bag"
+    out = check_output_dir(out_dir)
+    scenario = with_overrides(scenario, duration_s=duration_s, seed=seed)
+    with graceful_interrupt() as stop:  # a Ctrl-C while the world is built stops before sweep 0
+        sim = build(scenario)
+        build_s = time.perf_counter() - started
+        bag_name = Path("bag") / f"{scenario.name}.bag" if fmt == "ros1" else Path("bag")
+        with OutputSet(out) as staged, BagWriter(staged / str(bag_name), fmt) as bag:
+            gt = staged / "ground_truth"
+            (gt / "labels").mkdir(parents=True)
+            counts = _record_into(sim, bag, gt, progress, stop)
+            # scenario.yaml stays the scenario that was asked for: an interrupted run is a
+            # prefix of the run it reproduces.
+            gt.joinpath("classes.yaml").write_text(groundtruth.classes_yaml())
+            gt.joinpath("scenario.yaml").write_text(scenario_yaml(scenario))
 
-    with (
-        graceful_interrupt() as stop,
-        atomic_path(out / "ground_truth") as gt,
-        BagWriter(bag_path, fmt) as bag,
-    ):
-        (gt / "labels").mkdir(parents=True)
-        counts = _record_into(sim, bag, gt, progress, stop)
-        # scenario.yaml stays the scenario that was asked for: an interrupted run is a prefix
-        # of the run it reproduces.
-        gt.joinpath("classes.yaml").write_text(groundtruth.classes_yaml())
-        gt.joinpath("scenario.yaml").write_text(scenario_yaml(scenario))
-
+    recorded_s = min(scenario.duration_s, counts["sweeps"] / scenario.sensors.lidar.rate_hz)
     return RecordSummary(
         scenario=scenario.name,
         seed=scenario.seed,
-        duration_s=scenario.duration_s,
+        duration_s=recorded_s if stop.requested else scenario.duration_s,
         sweeps=counts["sweeps"],
         images=counts["images"],
         imu_samples=counts["imu"],
@@ -125,11 +127,29 @@ def record(
         actors=len(sim.actors),
         max_slope_deg=sim.terrain.max_slope_deg,
         output=out,
-        bag=bag_path,
+        bag=out / bag_name,
         build_s=build_s,
         wall_s=time.perf_counter() - started,
         interrupted=stop.requested,
     )
+
+
+def with_overrides(scenario: Scenario, *, duration_s: float | None, seed: int | None) -> Scenario:
+    """``scenario`` with the given duration and seed, validated (one line per problem).
+
+    A duration must give at least one lidar sweep; the upper bound (MAX_DURATION_S in the
+    scenario model) keeps the precomputed trajectories within memory.
+    """
+    updates: dict[str, float | int] = {}
+    if seed is not None:
+        updates["seed"] = seed
+    if duration_s is not None:
+        updates["duration_s"] = duration_s
+    scenario = validate(Scenario, {**scenario.model_dump(), **updates}, "scenario")  # type: ignore[assignment]
+    period = 1.0 / scenario.sensors.lidar.rate_hz
+    if scenario.duration_s + 1e-9 < period:
+        raise UsageError(f"duration {scenario.duration_s:g} s is shorter than one lidar sweep ({period:g} s)")
+    return scenario
 
 
 def _record_into(

@@ -21,6 +21,10 @@ SENSOR_DIR = CONFIG_DIR / "sensors"
 
 Range = tuple[float, float]
 
+#: s, the longest simulated run: trajectories (IMU poses at 200 Hz) are precomputed for the whole
+#: duration, about 0.5 GB an hour, so the bound keeps `--duration 1e12` from exhausting memory.
+MAX_DURATION_S = 3600.0
+
 
 # ---------------------------------------------------------------------------------------
 # world
@@ -189,7 +193,7 @@ class Scenario(Section):
 
     name: str = Field("custom", description="scenario name")
     seed: int = Field(0, ge=0, description="random seed of world, motion and sensor noise")
-    duration_s: float = Field(10.0, gt=0, description="s, simulated time")
+    duration_s: float = Field(10.0, gt=0, le=MAX_DURATION_S, description="s, simulated time")
     start_time_ns: int = Field(
         1_700_000_000_000_000_000, ge=0, description="ns since the epoch, stamp of the first sweep"
     )
