@@ -319,6 +319,13 @@ def hota_2d(seq: KittiSequence, cls: str) -> Hota:
 def evaluate_class(seqs: Sequence[KittiSequence], cls: str) -> ClassResult:
     """Devkit CLEAR at 2D IoU 0.5 and 3D IoU 0.25, sAMOTA/AMOTA/AMOTP (3D), HOTA (2D)."""
     cls = cls.lower()
+    if not any(len(_class_rows(s.gt, {cls})) for s in seqs):
+        # scoring a class the ground truth never has gives MOTA -inf: say what is there instead
+        present = sorted({str(t).lower() for s in seqs for t in s.gt.type} - {"dontcare"})
+        raise RugslamError(
+            f"no ground truth of class {cls!r} in the evaluated sequences "
+            f"(classes there: {', '.join(present) or 'none'})"
+        )
     prep_2d = [_prepare(s, cls, use_3d=False) for s in seqs]
     prep_3d = [_prepare(s, cls, use_3d=True) for s in seqs]
     clear_2d = _clear_all(prep_2d, 0.5, None)

@@ -114,6 +114,8 @@ def evaluate(
 
     Where the predictor blends, the paper's nearest-candidate selection is scored beside it.
     """
+    if not best_of or min(best_of) < 1:
+        raise PredictionError(f"--best-of needs K >= 1, got {' '.join(str(k) for k in best_of)}")
     f = windows.future.shape[1]
     if f > predictor.future_steps:
         raise PredictionError(f"the model predicts {predictor.future_steps} steps, {f} were asked")

@@ -17,6 +17,7 @@ Definitions follow the TUM RGB-D benchmark (Sturm et al., IROS 2012):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -217,13 +218,13 @@ def rpe_pairs(gt_poses: np.ndarray, delta: float, unit: str = "frames") -> tuple
     """Index pairs (i, j) for the RPE: j = i + delta frames, or the first j >= delta metres on."""
     n = len(gt_poses)
     if unit == "frames":
-        step = int(delta)
+        step = int(delta) if math.isfinite(delta) else 0
         if step < 1 or step != delta:
             raise TrajectoryEvalError(f"RPE delta in frames must be a positive integer, got {delta}")
         i = np.arange(max(n - step, 0))
         return i, i + step
     if unit == "m":
-        if delta <= 0:
+        if not (math.isfinite(delta) and delta > 0):
             raise TrajectoryEvalError(f"RPE delta in metres must be positive, got {delta}")
         steps = np.linalg.norm(np.diff(gt_poses[:, :3, 3], axis=0), axis=1)
         dist = np.concatenate([[0.0], np.cumsum(steps)])
@@ -257,6 +258,8 @@ def associated_poses(
         return est.poses, gt.poses
     if by != "time":
         raise TrajectoryEvalError(f"unknown association {by!r} (expected 'time' or 'index')")
+    if not (math.isfinite(max_diff_s) and max_diff_s > 0):
+        raise TrajectoryEvalError(f"--max-diff must be a positive number of seconds, got {max_diff_s:g}")
     ie, ig = associate(est.stamps_ns, gt.stamps_ns, max_diff_s)
     if len(ie) < 3:
         raise TrajectoryEvalError(

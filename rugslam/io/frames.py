@@ -8,6 +8,7 @@ been read to close a frame.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections import deque
 from collections.abc import Iterator
@@ -35,6 +36,8 @@ ROLE_TYPES: dict[str, tuple[str, ...]] = {
     "odometry": ("nav_msgs/msg/Odometry",),
     "tf": ("tf2_msgs/msg/TFMessage",),
 }
+#: How messages name each role ("not an IMU message").
+_ROLE_NAMES = {"lidar": "a lidar", "imu": "an IMU", "camera": "a camera", "camera_info": "a camera_info"}
 #: Name fragments that make a topic the better pick when several share a role (earlier wins).
 _PREFERRED_NAMES: dict[str, tuple[str, ...]] = {
     "lidar": ("points_raw", "velodyne_points", "points", "lidar", "cloud"),
@@ -77,7 +80,7 @@ def find_topics(
     def check(role: str, name: str) -> str:
         reader.require(name)
         if topics[name].msgtype not in ROLE_TYPES[role]:
-            raise BagError(f"topic {name!r} carries {topics[name].msgtype}, not a {role} message")
+            raise BagError(f"topic {name!r} carries {topics[name].msgtype}, not {_ROLE_NAMES[role]} message")
         return name
 
     def pick(role: str, near: str | None = None) -> str | None:
@@ -174,10 +177,29 @@ class _FrameAssembler:
         self.warned: set[str] = set()
 
     def add_sweep(self, sweep: Sweep) -> None:
+        sweep = self._checked_times(sweep)
         if self.sweeps and sweep.stamp_ns <= self.sweeps[-1].stamp_ns:
             self._warn_once("sweeps", f"{self.source}: lidar sweeps out of order or repeated; dropped one")
             return
         self.sweeps.append(sweep)
+
+    def _checked_times(self, sweep: Sweep) -> Sweep:
+        """``sweep`` with its per-point times usable: NaN / inf times (corruption) become 0 s.
+
+        A point time that is not finite cannot place the point within the sweep, and would end
+        the whole run when the sweep's end is computed. The sweep stays (its points are
+        placed at the sweep start); a sweep with no finite time at all becomes untimed.
+        """
+        if sweep.time is None or len(sweep.time) == 0:
+            return sweep
+        finite = np.isfinite(sweep.time)
+        if finite.all():
+            return sweep
+        self._warn_once(
+            "nan_times", f"{self.source}: non-finite per-point times in a lidar sweep; treating them as 0 s"
+        )
+        time = None if not finite.any() else np.where(finite, sweep.time, 0).astype(sweep.time.dtype)
+        return dataclasses.replace(sweep, time=time)
 
     def add_imu(self, msg: Any) -> None:
         sample = imu_sample(msg)
@@ -252,4 +274,7 @@ def _sweep_end(sweep: Sweep) -> int:
     """Stamp (ns) of the sweep's last point: start + largest per-point time."""
     if sweep.time is None or len(sweep.time) == 0:
         return sweep.stamp_ns
-    return sweep.stamp_ns + int(round(float(np.max(sweep.time)) * NS_PER_S))
+    finite = sweep.time[np.isfinite(sweep.time)]  # the assembler clears them; a direct caller may not
+    if len(finite) == 0:
+        return sweep.stamp_ns
+    return sweep.stamp_ns + int(round(float(np.max(finite)) * NS_PER_S))

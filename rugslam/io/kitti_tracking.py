@@ -68,10 +68,32 @@ class KittiObjects:
         return KittiObjects(**{k: np.concatenate([getattr(p, k) for p in parts]) for k in vars(parts[0])})
 
 
+#: Largest frame number accepted: 100000 frames are 2.8 h at 10 Hz (KITTI sequences have up to
+#: ~1100). Trackers step through every frame up to the last one, so one stray large number
+#: (a detection at frame 99999999) would otherwise mean hours of work and gigabytes.
+MAX_FRAME = 100_000
+
+
+def _frames(values: np.ndarray, path: Path) -> np.ndarray:
+    """Frame numbers of a file as int64: whole, non-negative and at most MAX_FRAME."""
+    bad = ~np.isfinite(values) | (values < 0) | (values != np.round(values)) | (values > MAX_FRAME)
+    if np.any(bad):
+        value = values[np.argmax(bad)]
+        raise KittiFormatError(
+            f"{path}: frame number {value:g} is not a whole number in 0..{MAX_FRAME} "
+            f"(row {int(np.argmax(bad)) + 1})"
+        )
+    return values.astype(np.int64)
+
+
 def _read_rows(path: Path, sep: str | None) -> list[list[str]]:
     if not path.is_file():
         raise KittiFormatError(f"KITTI file not found: {path}")
-    rows = [line.split(sep) for line in path.read_text().splitlines() if line.strip()]
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise KittiFormatError(f"{path}: not a text (UTF-8) file") from exc
+    rows = [line.split(sep) for line in lines if line.strip()]
     return [[c.strip() for c in r] for r in rows]
 
 
@@ -90,7 +112,7 @@ def read_objects(path: str | Path) -> KittiObjects:
     except ValueError as exc:
         raise KittiFormatError(f"{path}: non-numeric field ({exc})") from exc
     return KittiObjects(
-        frame=num[:, 0].astype(np.int64),
+        frame=_frames(num[:, 0], path),
         track_id=num[:, 1].astype(np.int64),
         type=np.array([r[2] for r in rows]),
         truncated=num[:, 2],
@@ -162,15 +184,14 @@ def _read_csv(path: Path, n_cols: int) -> np.ndarray:
 def read_lidar_detections(path: str | Path, type_name: str) -> LidarDetections:
     """PointRCNN file: frame, type id, 2D box (4), score, h w l, x y z, rotation_y, alpha."""
     d = _read_csv(Path(path), 15)
-    return LidarDetections(
-        d[:, 0].astype(np.int64), type_name, d[:, 2:6], d[:, 6], d[:, 7:10], d[:, 10:13], d[:, 13], d[:, 14]
-    )
+    frames = _frames(d[:, 0], Path(path))
+    return LidarDetections(frames, type_name, d[:, 2:6], d[:, 6], d[:, 7:10], d[:, 10:13], d[:, 13], d[:, 14])
 
 
 def read_image_detections(path: str | Path) -> ImageDetections:
     """RRC file: frame, 2D box (4, px), score."""
     d = _read_csv(Path(path), 6)
-    return ImageDetections(d[:, 0].astype(np.int64), d[:, 1:5], d[:, 5])
+    return ImageDetections(_frames(d[:, 0], Path(path)), d[:, 1:5], d[:, 5])
 
 
 @dataclass
@@ -196,7 +217,11 @@ def read_calib(path: str | Path) -> KittiCalib:
     if not path.is_file():
         raise KittiFormatError(f"calibration not found: {path}")
     values: dict[str, np.ndarray] = {}
-    for line in path.read_text().splitlines():
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise KittiFormatError(f"{path}: not a text (UTF-8) calibration file") from exc
+    for line in lines:
         parts = line.replace(":", " ").split()
         if len(parts) > 1:
             try:

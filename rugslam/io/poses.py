@@ -36,7 +36,11 @@ def _rows(path: Path, width: int, what: str) -> tuple[np.ndarray, list[str]]:
         raise PoseFileError(f"pose file not found: {path}")
     rows: list[list[float]] = []
     firsts: list[str] = []
-    for number, line in enumerate(path.read_text().splitlines(), start=1):
+    try:
+        text_lines = path.read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise PoseFileError(f"{path}: not a text (UTF-8) pose file") from exc
+    for number, line in enumerate(text_lines, start=1):
         text = line.split("#", 1)[0].replace(",", " ").strip()
         if not text:
             continue

@@ -177,6 +177,11 @@ class Predictor:
         if abs(hz - self.hz) > 1e-6 * self.hz:
             raise PredictionError(f"the model was trained on {self.hz:g} Hz tracks, not {hz:g} Hz")
 
+    def check_past(self, past: int) -> None:
+        """Refuse windows with another history length than the model was trained with."""
+        if self.past_steps is not None and past != self.past_steps:
+            raise PredictionError(f"the model was trained with --past {self.past_steps}, not --past {past}")
+
     @property
     def past_steps(self) -> int | None:
         """History length MANTRA needs; None without a model."""
