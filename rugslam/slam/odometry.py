@@ -1,4 +1,4 @@
-"""The LiDAR-inertial odometry loop: one call of :meth:`Odometry.process` per sweep.
+"""The odometry front end: one call per sweep predicts, deskews, registers and picks keyframes.
 
 Per sweep, as LIO-SAM and KISS-ICP do it:
 
@@ -8,19 +8,19 @@ Per sweep, as LIO-SAM and KISS-ICP do it:
 2. **deskew** the sweep with the IMU at each point's own time, to the lidar frame at its start;
 3. **register** the deskewed, downsampled sweep to the local map (small_gicp), starting from the
    prediction, with KISS-ICP's adaptive correspondence threshold;
-4. at a **keyframe** (1 m / 0.2 rad / a few seconds): add a state to the iSAM2 graph with a
-   CombinedImuFactor and a lidar BetweenFactorPose3 (information from the registration's
-   Hessian), look for a loop closure, and add the keyframe's points to the local map.
+4. decide whether the sweep is a **keyframe** (1 m / 0.2 rad / a few seconds); if so, queue a
+   state with a CombinedImuFactor and a lidar BetweenFactorPose3 (information from the
+   registration's Hessian) in the back end, :class:`rugslam.slam.graph.LioGraph`.
 
-Graph states are the IMU's: ``X(i) = T_map_imu``, ``V(i)`` its velocity in the map (m/s),
-``B(i)`` its bias; lidar measurements are moved onto them through the extrinsic
-``T_imu_lidar`` (poses and their information, by the adjoint). Integrating in the IMU's own
-frame matters: GTSAM's ``body_P_sensor`` lever-arm correction omits the angular-acceleration
-term, and a vibrating robot with the IMU 0.6 m from the lidar makes that term metres per
-second squared (on the simulator, states in the lidar frame doubled the ATE). The
-map frame is gravity-aligned (z up), its origin and yaw those of the lidar at the first sweep;
-roll and pitch come from the first IMU samples. A sweep whose registration fails (too few
-points, no convergence, too few inliers) keeps the IMU prediction and is marked in its
+:meth:`Odometry.estimate` does 1-4 and returns a :class:`SweepEstimate`; the caller solves the
+graph (``graph.update()``, after other stages added their factors) and hands the estimate to
+:meth:`Odometry.commit`, which reads the optimised pose, looks for a loop closure, refreshes
+the keyframes the solve moved and adds the keyframe to the local map. :meth:`Odometry.process`
+is the three in a row, for odometry alone.
+
+The map frame is gravity-aligned (z up), its origin and yaw those of the lidar at the first
+sweep; roll and pitch come from the first IMU samples. A sweep whose registration fails (too
+few points, no convergence, too few inliers) keeps the IMU prediction and is marked in its
 :class:`SweepResult`.
 """
 
@@ -28,21 +28,19 @@ from __future__ import annotations
 
 import logging
 import time
-import warnings
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import B, V, X
 
 from rugslam.errors import RugslamError
 from rugslam.factors import imu as imu_factors
-from rugslam.factors.isam import Isam
-from rugslam.factors.lidar import between_factor, pose_prior
-from rugslam.slam.deskew import DeskewError, NoPointTimeWarning, SweepMotion, column_times, imu_motion
-from rugslam.slam.keyframes import Keyframe, KeyframePolicy, Keyframes, rotation_angle
-from rugslam.slam.localmap import LocalMap, first_per_voxel, voxel_keys
+from rugslam.geometry import interpolate_pose, one_per_voxel
+from rugslam.slam.deskew import DeskewError, SweepMotion, imu_motion, point_times
+from rugslam.slam.graph import LOOSE_TIE_INFORMATION, LioGraph, NavState
+from rugslam.slam.keyframes import Keyframe, KeyframePolicy, Keyframes
+from rugslam.slam.localmap import LocalMap
 from rugslam.slam.loop_closure import LoopClosure, LoopDetector
 from rugslam.slam.registration import (
     AdaptiveThreshold,
@@ -62,6 +60,9 @@ log = logging.getLogger(__name__)
 #: Registration needs at least this many points in a sweep (fewer: the IMU carries the pose).
 MIN_POINTS = 50
 
+#: The stages of :attr:`SweepResult.timing_ms`, in the order they run.
+STAGES = ("deskew", "registration", "graph", "map")
+
 
 class OdometryError(RugslamError):
     """The odometry cannot use this input (e.g. sweeps out of order, no IMU when required)."""
@@ -69,7 +70,7 @@ class OdometryError(RugslamError):
 
 @dataclass(frozen=True)
 class SweepResult:
-    """What the loop made of one sweep."""
+    """What the odometry made of one sweep (light: no points; kept for the whole run)."""
 
     index: int
     stamp_ns: int
@@ -79,7 +80,39 @@ class SweepResult:
     num_points: int  # valid points in the sweep
     num_source: int  # points registered (after downsampling)
     inlier_fraction: float
-    timing_ms: dict[str, float] = field(default_factory=dict)  # deskew, registration, graph, map
+    timing_ms: dict[str, float] = field(default_factory=dict)  # see STAGES
+
+
+@dataclass
+class SweepEstimate:
+    """The front end's work on one sweep, between :meth:`Odometry.estimate` and :meth:`Odometry.commit`.
+
+    ``valid`` marks the input points the odometry uses (finite, within the range limits, and
+    timed); ``times_s`` are their times after the sweep start; ``motion`` is the lidar's motion
+    over the sweep in its start frame. ``solve`` says a graph state was queued that the caller
+    must solve (``graph.update()``) before committing.
+    """
+
+    sweep: Sweep
+    valid: np.ndarray  # (N,) bool over the input points
+    times_s: np.ndarray  # (V,) s after the sweep start, of the valid points
+    motion: SweepMotion
+    deskewed: bool  # whether the motion is applied to the points (IMU runs)
+    T_map_lidar: np.ndarray  # (4, 4) registered (or predicted) pose, before the solve
+    T_imu: np.ndarray  # (4, 4) the pure IMU prediction
+    velocity: np.ndarray  # (3,) m/s, map
+    registration: Registration | None
+    keyframe: bool
+    solve: bool
+    num_source: int
+    clouds: tuple[np.ndarray, np.ndarray] | None  # a keyframe's (registration, export) points
+    timing_ms: dict[str, float] = field(default_factory=dict)
+
+    def points(self) -> np.ndarray:
+        """(V, 3) the valid points, deskewed when the odometry deskews, in the lidar frame at
+        the sweep start (full resolution; computed on demand)."""
+        xyz = np.asarray(self.sweep.xyz, dtype=np.float64)[self.valid]
+        return self.motion.apply(xyz, self.times_s) if self.deskewed and len(xyz) else xyz
 
 
 @dataclass
@@ -93,32 +126,31 @@ class _Sweep:
     motion: SweepMotion
 
 
-@dataclass
-class _NavState:
-    """The graph's latest keyframe state (the IMU's), the start of IMU propagation."""
-
-    T_map_imu: np.ndarray
-    velocity: np.ndarray
-    bias: gtsam.imuBias.ConstantBias
-
-
 def _timer() -> float:
     return time.perf_counter() * 1e3
 
 
 class Odometry:
-    """LiDAR-inertial odometry on an iSAM2 factor graph.
+    """LiDAR-inertial odometry front end over a :class:`LioGraph` back end.
 
     ``slam`` is the config's ``slam`` section; ``T_imu_lidar`` the lidar's pose in the IMU frame
-    (from /tf_static); ``use_imu=False`` runs lidar-only (constant-velocity prediction).
+    (from /tf_static); ``use_imu=False`` runs lidar-only (constant-velocity prediction). The
+    graph is built here unless one is given (a pipeline that shares it with other stages).
     """
 
-    def __init__(self, slam: SlamConfig, T_imu_lidar: np.ndarray | None = None, use_imu: bool = True):
+    def __init__(
+        self,
+        slam: SlamConfig,
+        T_imu_lidar: np.ndarray | None = None,
+        use_imu: bool = True,
+        graph: LioGraph | None = None,
+    ):
         self.slam = slam
         self.use_imu = use_imu
         self.T_imu_lidar = np.eye(4) if T_imu_lidar is None else np.asarray(T_imu_lidar, dtype=np.float64)
         self.T_lidar_imu = np.linalg.inv(self.T_imu_lidar)
-        self._adjoint = gtsam.Pose3(self.T_imu_lidar).AdjointMap()  # lidar tangent -> IMU tangent
+        self.graph = graph or LioGraph(slam, self.T_imu_lidar, use_imu)
+        self.params = self.graph.params
         self.settings = RegistrationSettings.from_config(slam)
         # the sweep is registered coarser than the map it is registered to (KISS-ICP does so too):
         # fewer source points make registration several times faster for little accuracy
@@ -128,7 +160,6 @@ class Odometry:
         # deskewing with it feeds its error back into the next prediction. On the simulator that
         # loop diverged while the raw sweeps gave 2 cm ATE, so lidar-only runs do not deskew.
         self._deskews = slam.deskew and use_imu
-        self.params = imu_factors.preintegration_params(slam)
         self.policy = KeyframePolicy(
             slam.keyframe_distance_m, slam.keyframe_angle_rad, slam.keyframe_max_interval_s
         )
@@ -138,15 +169,15 @@ class Odometry:
         self.loops = LoopDetector(
             self.settings, slam.loop_radius_m, slam.loop_min_age_s, slam.loop_min_inlier_fraction
         )
-        self.isam = Isam()
         self._keyframes = Keyframes()
         self._local = LocalMap(slam.map_voxel_m, slam.map_points_per_voxel, slam.map_radius_m)
         self._target: Target | None = None
         self._sweeps: list[_Sweep] = []
+        self._stamps = _Stamps()
         self._mapped_at: dict[int, np.ndarray] = {}  # keyframe -> its position when put in the map
         self.loop_closures: list[LoopClosure] = []
         # propagation state
-        self._nav: _NavState | None = None
+        self._nav: NavState | None = None
         self._pim: gtsam.PreintegratedCombinedMeasurements | None = None
         self._pim_end_ns = 0
         self._last_imu: ImuSamples | None = None  # the newest sample seen, bridging gaps
@@ -159,12 +190,24 @@ class Odometry:
     # -- the loop ----------------------------------------------------------------------
 
     def process(self, frame: Frame) -> SweepResult:
-        """Estimate the lidar pose at ``frame.sweep``'s start; returns what was done."""
+        """Estimate the lidar pose at ``frame.sweep``'s start: estimate, solve, commit."""
+        estimate = self.estimate(frame)
+        if estimate.solve:
+            t0 = _timer()
+            self.graph.update()
+            estimate.timing_ms["graph"] += _timer() - t0
+        return self.commit(estimate)
+
+    def estimate(self, frame: Frame) -> SweepEstimate:
+        """Predict, deskew and register one sweep; queue a graph state if it is a keyframe."""
         sweep = frame.sweep
         if self._sweeps and sweep.stamp_ns <= self._sweeps[-1].stamp_ns:
             raise OdometryError(f"sweep at {sweep.stamp_ns} ns is not after the previous one")
         t0 = _timer()
-        xyz, times, num_points = self._valid_points(sweep)
+        valid, times_all = self._valid_mask(sweep)
+        xyz_all = np.asarray(sweep.xyz, dtype=np.float64)[valid]
+        keep = one_per_voxel(xyz_all, self.source_settings.voxel_m)  # before deskewing: own times
+        xyz, times = xyz_all[keep], times_all[keep]
         imu = self._imu_window(frame.imu) if self.use_imu else ImuSamples.empty()
         if self._nav is None:
             self._initialize(sweep.stamp_ns, imu)
@@ -186,51 +229,60 @@ class Odometry:
         t2 = _timer()
 
         keyframe = self._is_keyframe(sweep.stamp_ns, T, reg, len(source))
+        clouds = self._keyframe_clouds(xyz_all, times_all, motion) if keyframe else None
+        solve = keyframe and len(self._keyframes) > 0  # the first keyframe is the prior's X(0)
+        if solve:
+            self._queue_state(T, v_pred, reg)
+        t3 = _timer()
+        return SweepEstimate(
+            sweep, valid, times_all, motion, self._deskews, T, T_imu, v_pred, reg, keyframe, solve,
+            len(source), clouds,
+            {"deskew": t1 - t0, "registration": t2 - t1, "graph": t3 - t2, "map": 0.0},
+        )  # fmt: skip
+
+    def commit(self, estimate: SweepEstimate) -> SweepResult:
+        """After the solve: the optimised keyframe pose, loop closure, local-map update."""
+        e = estimate
+        T, v = e.T_map_lidar, e.velocity
+        t2 = _timer()
         t3 = t4 = t2
-        if keyframe:
-            T, v_pred = self._add_keyframe(sweep, T, v_pred, reg, motion)
+        if e.keyframe:
+            T, v = self._add_keyframe(e)
             t3 = _timer()
             self._update_map()
             t4 = _timer()
-        self._remember(sweep.stamp_ns, T, T_imu if not keyframe else T, v_pred, motion)
+        self._remember(e.sweep.stamp_ns, T, e.T_imu if not e.keyframe else T, v, e.motion)
+        timing = dict(e.timing_ms)
+        timing["graph"] += t3 - t2
+        timing["map"] = t4 - t3
         return SweepResult(
             index=len(self._sweeps) - 1,
-            stamp_ns=sweep.stamp_ns,
+            stamp_ns=e.sweep.stamp_ns,
             T_map_lidar=T.copy(),
-            keyframe=keyframe,
-            registered=reg is not None,
-            num_points=num_points,
-            num_source=len(source),
-            inlier_fraction=reg.inlier_fraction if reg is not None else 0.0,
-            timing_ms={"deskew": t1 - t0, "registration": t2 - t1, "graph": t3 - t2, "map": t4 - t3},
+            keyframe=e.keyframe,
+            registered=e.registration is not None,
+            num_points=int(e.valid.sum()),
+            num_source=e.num_source,
+            inlier_fraction=e.registration.inlier_fraction if e.registration is not None else 0.0,
+            timing_ms=timing,
         )
 
     # -- steps -------------------------------------------------------------------------
 
-    def _timed_points(self, sweep: Sweep) -> tuple[np.ndarray, np.ndarray]:
-        """The sweep's finite points within the range limits and their times (s after the
-        start; from the column angle, with a warning, when the sweep has no time field)."""
+    def _valid_mask(self, sweep: Sweep) -> tuple[np.ndarray, np.ndarray]:
+        """Which input points are usable (finite, within the range limits, timed) and their
+        times (s after the start; from the column angle, with a warning, when the sweep has no
+        time field)."""
         xyz = np.asarray(sweep.xyz, dtype=np.float64)
         r2 = np.einsum("ij,ij->i", xyz, xyz)  # NaN for a NaN point, so the range test drops it
         ok = (r2 >= self.slam.min_range_m**2) & (r2 <= self.slam.max_range_m**2)
         if sweep.time is None:
-            if len(xyz):
-                warnings.warn(
-                    "sweep has no per-point time field: timing points by their column angle",
-                    NoPointTimeWarning,
-                    stacklevel=4,
-                )
-            return xyz[ok], column_times(xyz[ok], self._period_s) if ok.any() else np.zeros(0)
+            if not ok.any():
+                return ok, np.zeros(0)
+            return ok, point_times(Sweep(sweep.stamp_ns, xyz[ok]), self._period_s)
         times = np.asarray(sweep.time, dtype=np.float64)
         ok &= np.isfinite(times)
-        return xyz[ok], times[ok]
-
-    def _valid_points(self, sweep: Sweep) -> tuple[np.ndarray, np.ndarray, int]:
-        """Valid points downsampled to one per registration voxel (before deskewing: the kept
-        points keep their own times), their times (s), and the number of valid points."""
-        xyz, times = self._timed_points(sweep)
-        keep = _one_per_voxel(xyz, self.source_settings.voxel_m)
-        return xyz[keep], times[keep], len(xyz)
+        return ok, times[ok]
 
     def _imu_window(self, imu: ImuSamples) -> ImuSamples:
         """This frame's finite samples, with the newest earlier sample in front, so a gap (or a
@@ -240,7 +292,9 @@ class Odometry:
         )
         parts = [imu.stamps_ns[ok]], [imu.angular_velocity[ok]], [imu.linear_acceleration[ok]]
         if self._last_imu is not None:
-            for part, value in zip(parts, self._last_imu_parts(), strict=True):
+            last = self._last_imu
+            held = (last.stamps_ns, last.angular_velocity, last.linear_acceleration)
+            for part, value in zip(parts, held, strict=True):
                 part.insert(0, value)
         stamps, gyro, acc = (np.concatenate(p) for p in parts)
         stamps, first = np.unique(stamps, return_index=True)  # sorted, repeated stamps dropped
@@ -249,15 +303,10 @@ class Odometry:
             gaps = np.diff(window.stamps_ns) / NS_PER_S
             if len(gaps) and gaps.max() > self.slam.imu_max_gap_s:
                 log.warning("IMU gap of %.3f s: holding the last reading across it", gaps.max())
-            last = len(window) - 1
             self._last_imu = ImuSamples(
-                window.stamps_ns[last:], window.angular_velocity[last:], window.linear_acceleration[last:]
+                window.stamps_ns[-1:], window.angular_velocity[-1:], window.linear_acceleration[-1:]
             )
         return window
-
-    def _last_imu_parts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        last = self._last_imu
-        return last.stamps_ns, last.angular_velocity, last.linear_acceleration
 
     def _initialize(self, stamp_ns: int, imu: ImuSamples) -> None:
         """First state: at the origin, gravity-aligned from the first IMU samples (yaw 0)."""
@@ -267,19 +316,7 @@ class Odometry:
             R_map_lidar = R_map_imu @ self.T_imu_lidar[:3, :3]
         T0 = np.eye(4)
         T0[:3, :3] = R_map_lidar
-        X0 = T0 @ self.T_lidar_imu
-        rp = self.slam.initial_rp_sigma_rad
-        # the body-frame rotation sigmas stand in for roll/pitch/yaw: yaw and position are gauge
-        self.isam.add(pose_prior(0, X0, np.array([rp, rp, 1e-3]), np.full(3, 1e-3)))
-        self.isam.insert(X(0), gtsam.Pose3(X0))
-        bias = gtsam.imuBias.ConstantBias()
-        if self.use_imu:
-            sigma_v = gtsam.noiseModel.Isotropic.Sigma(3, self.slam.initial_velocity_sigma_mps)
-            self.isam.add(gtsam.PriorFactorVector(V(0), np.zeros(3), sigma_v))
-            self.isam.add(imu_factors.bias_prior(0, self.slam, bias))
-            self.isam.insert(V(0), np.zeros(3))
-            self.isam.insert(B(0), bias)
-        self._nav = _NavState(X0, np.zeros(3), bias)
+        self._nav = self.graph.start(T0)
         self._T_prev = self._T_prev_imu = T0
         self._reset_preintegration(stamp_ns)
 
@@ -338,73 +375,50 @@ class Odometry:
             return None
         return reg
 
-    def _add_keyframe(
-        self,
-        sweep: Sweep,
-        T: np.ndarray,
-        v: np.ndarray,
-        reg: Registration | None,
-        motion: SweepMotion,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """A new graph state at this sweep; returns its optimised pose and velocity."""
-        points, map_points = self._keyframe_clouds(sweep, motion)
-        if not self._keyframes:  # the first keyframe is the prior's state X(0)
-            self._keyframes.append(Keyframe(0, sweep.stamp_ns, T, points, map_points))
-            return T, v
-        i, j = self._keyframes.last.index, len(self._keyframes)
-        self.isam.insert(X(j), gtsam.Pose3(T @ self.T_lidar_imu))
-        T_i_j = np.linalg.inv(self._keyframes.last.T_map_lidar) @ T
+    def _queue_state(self, T: np.ndarray, v: np.ndarray, reg: Registration | None) -> None:
+        """The keyframe's state and factors, queued in the graph for the next solve."""
+        last = self._keyframes.last
+        T_i_j = np.linalg.inv(last.T_map_lidar) @ T
+        lidar = None
         if reg is not None:
-            self.isam.add(self._lidar_factor(i, j, T_i_j, reg.information))
+            lidar = (T_i_j, reg.information)
         elif not self.use_imu:  # nothing else ties this state: a loose constant-velocity guess
-            self.isam.add(self._lidar_factor(i, j, T_i_j, np.diag([0.1**-2] * 3 + [1.0**-2] * 3)))
-        if self.use_imu:
-            self.isam.insert(V(j), np.asarray(v, dtype=np.float64))
-            self.isam.insert(B(j), self._nav.bias)
-            self.isam.add(imu_factors.imu_factor(i, j, self._pim))
-        self.isam.update()
-        self._keyframes.append(Keyframe(j, sweep.stamp_ns, T, points, map_points))
+            lidar = (T_i_j, LOOSE_TIE_INFORMATION)
+        pim = self._pim if self.use_imu else None
+        self.graph.add_keyframe(last.index, T, v, self._nav.bias, lidar, pim)
+
+    def _add_keyframe(self, e: SweepEstimate) -> tuple[np.ndarray, np.ndarray]:
+        """The solved keyframe joins the keyframes; returns its optimised pose and velocity."""
+        points, map_points = e.clouds
+        j = len(self._keyframes)
+        self._keyframes.append(Keyframe(j, e.sweep.stamp_ns, e.T_map_lidar, points, map_points))
+        if not e.solve:  # the first keyframe is the prior's state X(0)
+            return e.T_map_lidar, e.velocity
         loop = self.loops.detect(self._keyframes, j)
         if loop is not None:
             log.info("loop closure: keyframe %d to %d (inliers %.2f)", j, loop.i, loop.inlier_fraction)
-            self.isam.add(self._lidar_factor(loop.i, j, loop.T_i_j, loop.information, self.slam.loop_huber_k))
-            self.isam.update(extra_iterations=2)
+            self.graph.add_lidar(loop.i, j, loop.T_i_j, loop.information, self.slam.loop_huber_k)
+            self.graph.update(extra_iterations=2)
             self.loop_closures.append(loop)
-        for kf in self._keyframes:
-            kf.T_map_lidar = self.isam.pose(kf.index) @ self.T_imu_lidar
+        for i in self.graph.moved():  # only what the solve moved
+            self._keyframes[int(i)].T_map_lidar = self.graph.pose_lidar(int(i))
         T_opt = self._keyframes.last.T_map_lidar
-        if self.use_imu:
-            self._nav = _NavState(self.isam.pose(j), self.isam.velocity(j), self.isam.bias(j))
-        else:
-            self._nav = _NavState(self.isam.pose(j), np.zeros(3), self._nav.bias)
-        self._reset_preintegration(sweep.stamp_ns)
+        self._nav = self.graph.nav(j, self._nav.bias)
+        self._reset_preintegration(e.sweep.stamp_ns)
         if self._map_moved_m() > self.slam.map_rebuild_m:
             self._rebuild_local_map()
-        return T_opt, self._nav.velocity if self.use_imu else v
+        return T_opt, self._nav.velocity if self.use_imu else e.velocity
 
-    def _lidar_factor(
-        self, i: int, j: int, T_i_j: np.ndarray, information: np.ndarray, huber_k: float | None = None
-    ):
-        """Between factor on the IMU states X(i), X(j) from a lidar measurement of T_i_j.
-
-        X = T_map_lidar T_lidar_imu, so the IMU-frame relative pose is T_imu_lidar T_i_j
-        T_lidar_imu, and a right perturbation xi of the lidar pose is Ad(T_imu_lidar) xi of the
-        IMU pose: the information becomes Ad^-T info Ad^-1.
-        """
-        A_inv = np.linalg.inv(self._adjoint)
-        info = A_inv.T @ information @ A_inv
-        T = self.T_imu_lidar @ T_i_j @ self.T_lidar_imu
-        return between_factor(i, j, T, 0.5 * (info + info.T), huber_k)
-
-    def _keyframe_clouds(self, sweep: Sweep, motion: SweepMotion) -> tuple[np.ndarray, np.ndarray]:
+    def _keyframe_clouds(
+        self, xyz: np.ndarray, times: np.ndarray, motion: SweepMotion
+    ) -> tuple[np.ndarray, np.ndarray]:
         """A keyframe's deskewed sweep at the local map's resolution (registration targets) and
-        at the export resolution (map.pcd), both float32 in its lidar frame."""
-        xyz, times = self._timed_points(sweep)
-        keep = _one_per_voxel(xyz, self.slam.map_export_voxel_m)
+        at the export resolution (the raw map), both float32 in its lidar frame."""
+        keep = one_per_voxel(xyz, self.slam.map_export_voxel_m)
         xyz, times = xyz[keep], times[keep]
         if len(xyz) and self._deskews:
             xyz = motion.apply(xyz, times)
-        coarse = xyz[_one_per_voxel(xyz, self.settings.voxel_m)]
+        coarse = xyz[one_per_voxel(xyz, self.settings.voxel_m)]
         return coarse.astype(np.float32), xyz.astype(np.float32)
 
     def _map_moved_m(self) -> float:
@@ -450,6 +464,7 @@ class Odometry:
         starts from."""
         kf = self._keyframes.last
         self._sweeps.append(_Sweep(stamp_ns, kf.index, np.linalg.inv(kf.T_map_lidar) @ T, motion))
+        self._stamps.append(stamp_ns)
         self._delta_prev = np.linalg.inv(self._T_prev) @ T
         self._T_prev = T
         self._T_prev_imu = T_imu
@@ -464,10 +479,7 @@ class Odometry:
         """T_map_lidar at every sweep start, with the latest (loop-corrected) keyframe poses."""
         if not self._sweeps:
             return Trajectory(np.zeros(0, np.int64), np.zeros((0, 4, 4)))
-        return Trajectory(
-            np.array([s.stamp_ns for s in self._sweeps], np.int64),
-            np.stack([self._pose_of(s) for s in self._sweeps]),
-        )
+        return Trajectory(self._stamps.array().copy(), np.stack([self._pose_of(s) for s in self._sweeps]))
 
     def keyframes(self) -> Trajectory:
         """T_map_lidar of every keyframe (optimised)."""
@@ -488,7 +500,7 @@ class Odometry:
         """
         if not self._sweeps:
             raise OdometryError("no pose yet: no sweep has been processed")
-        stamps = np.array([s.stamp_ns for s in self._sweeps], np.int64)
+        stamps = self._stamps.array()
         k = int(np.searchsorted(stamps, stamp_ns, side="right")) - 1
         last = self._sweeps[-1]
         end_ns = last.stamp_ns + int(round(last.motion.times_s[-1] * NS_PER_S))
@@ -503,14 +515,24 @@ class Odometry:
         nxt = self._sweeps[k + 1]
         span = (nxt.stamp_ns - s.stamp_ns) / NS_PER_S - s.motion.times_s[-1]
         alpha = (dt_s - s.motion.times_s[-1]) / span if span > 0 else 1.0
-        return _interpolate(T_a, self._pose_of(nxt), alpha)
+        return interpolate_pose(T_a, self._pose_of(nxt), alpha)
 
 
-def _one_per_voxel(xyz: np.ndarray, voxel_m: float) -> np.ndarray:
-    """Boolean mask keeping the first point of each voxel."""
-    if len(xyz) == 0:
-        return np.zeros(0, bool)
-    return first_per_voxel(voxel_keys(xyz, voxel_m), 1)
+class _Stamps:
+    """A growing int64 array (sweep stamps): appends are amortised O(1), reads do not copy."""
+
+    def __init__(self) -> None:
+        self._data = np.zeros(1024, np.int64)
+        self._size = 0
+
+    def append(self, value: int) -> None:
+        if self._size == len(self._data):
+            self._data = np.concatenate([self._data, np.zeros_like(self._data)])
+        self._data[self._size] = value
+        self._size += 1
+
+    def array(self) -> np.ndarray:
+        return self._data[: self._size]
 
 
 def _motion_pose(motion: SweepMotion, t_s: float) -> np.ndarray:
@@ -519,18 +541,4 @@ def _motion_pose(motion: SweepMotion, t_s: float) -> np.ndarray:
     t = float(np.clip(t_s, times[0], times[-1]))
     k = min(int(np.searchsorted(times, t, side="right")) - 1, len(times) - 2)
     alpha = (t - times[k]) / (times[k + 1] - times[k])
-    return _interpolate(motion.T_start_t[k], motion.T_start_t[k + 1], alpha)
-
-
-def _interpolate(T_a: np.ndarray, T_b: np.ndarray, alpha: float) -> np.ndarray:
-    """Pose between ``T_a`` (alpha 0) and ``T_b`` (alpha 1): Slerp rotation, linear translation."""
-    dR = T_a[:3, :3].T @ T_b[:3, :3]
-    angle = rotation_angle(dR)
-    T = np.eye(4)
-    if angle > 1e-12:
-        w = gtsam.Rot3.Logmap(gtsam.Rot3(dR))
-        T[:3, :3] = T_a[:3, :3] @ gtsam.Rot3.Expmap(alpha * np.asarray(w)).matrix()
-    else:
-        T[:3, :3] = T_a[:3, :3]
-    T[:3, 3] = (1 - alpha) * T_a[:3, 3] + alpha * T_b[:3, 3]
-    return T
+    return interpolate_pose(motion.T_start_t[k], motion.T_start_t[k + 1], alpha)
