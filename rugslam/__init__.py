@@ -6,8 +6,12 @@ are imported when first used)::
 
     import rugslam
     cfg = rugslam.load_config()            # or load_config("my.yaml")
-    run = rugslam.run_map("bag/", "out/", cfg)
-    odom = rugslam.Odometry(cfg.slam)      # process(frame), pose_at(stamp_ns), trajectory()
+    run = rugslam.run_map("bag/", "out/", cfg)        # what `rugslam map` does
+    with rugslam.open_bag("bag/") as bag:             # the same loop, step by step
+        pipeline = rugslam.Pipeline.from_bag(bag, cfg)
+        for frame in pipeline.frames(bag):
+            result = pipeline.step(frame)             # FrameResult: pose, motion, points()
+    results = pipeline.results()                      # Results: pose_at(stamp_ns), raw_map()
 """
 
 from __future__ import annotations
@@ -22,6 +26,9 @@ _LAZY = {
     "load_config": "rugslam.config",
     "Odometry": "rugslam.slam.odometry",
     "run_map": "rugslam.pipeline",
+    "Pipeline": "rugslam.pipeline",
+    "FrameResult": "rugslam.pipeline",
+    "Results": "rugslam.results",
     "open_bag": "rugslam.io.bag_reader",
     "iter_frames": "rugslam.io.frames",
     "find_topics": "rugslam.io.frames",

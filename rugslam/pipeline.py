@@ -1,15 +1,15 @@
-"""The `rugslam map` pipeline: bag -> frames -> odometry -> trajectory, map and timing files.
+"""The pipeline: one :meth:`Pipeline.step` per sweep, in the order of the paper's Figure 2.
 
-``run_map`` reads the bag once, frame by frame, feeds the :class:`~rugslam.slam.odometry.Odometry`
-loop and writes, atomically, into the output folder:
+``step(frame)`` runs the odometry front end (predict, deskew, register, keyframe?), lets the
+object stages add their factors to the shared graph, solves it, and commits the odometry
+(optimised pose, loop closure, local map); it returns a :class:`FrameResult` with the pose, the
+sweep's motion and validity mask (its deskewed points on demand) and the slots the object and
+mapping stages fill. ``results()`` gives the :class:`~rugslam.results.Results` of the run.
 
-- ``poses_tum.txt`` / ``poses_kitti.txt``: T_map_lidar at each sweep start (one line per sweep);
-- ``map.pcd``: every keyframe's deskewed points in the map, voxel-downsampled;
-- ``config.yaml``: the effective configuration;
-- ``timing.csv``: per sweep, the milliseconds of each stage and whether registration succeeded.
-
-Ctrl-C stops the loop after the sweep in progress (a second one at once): what was processed
-is still written and the returned :class:`MapRun` says it was interrupted.
+``run_map`` is what `rugslam map` runs: check the output folder, open the bag, plan, loop
+``step``, write (:mod:`rugslam.outputs`). Ctrl-C (or SIGTERM) stops the loop after the sweep
+in progress (a second one at once): what was processed is still written, as one set, and the
+returned :class:`MapRun` says it was interrupted.
 """
 
 from __future__ import annotations
@@ -22,35 +22,21 @@ from pathlib import Path
 
 import numpy as np
 
-from rugslam.config import Config, write_config
+from rugslam.config import Config
 from rugslam.errors import BagError, RugslamError
+from rugslam.geometry import transform_points
 from rugslam.interrupt import StopRequest, graceful_interrupt
 from rugslam.io.bag_reader import BagReader, open_bag
-from rugslam.io.files import atomic_write_text
 from rugslam.io.frames import SensorTopics, find_topics, iter_frames
-from rugslam.io.poses import write_kitti, write_tum
-from rugslam.mapping.export import write_pcd
+from rugslam.io.output_set import check_output_dir
 from rugslam.mapping.voxel_map import VoxelMap
-from rugslam.slam.keyframes import transform_points
-from rugslam.slam.odometry import Odometry, SweepResult
-from rugslam.types import Frame, Trajectory
+from rugslam.results import Results
+from rugslam.slam.deskew import SweepMotion
+from rugslam.slam.graph import LioGraph
+from rugslam.slam.odometry import Odometry, SweepEstimate, SweepResult
+from rugslam.types import Frame, FrameDetections, Futures, Sweep, TrackReport
 
 log = logging.getLogger(__name__)
-
-TIMING_COLUMNS = (
-    "index",
-    "stamp_ns",
-    "points",
-    "source_points",
-    "keyframe",
-    "registered",
-    "inlier_fraction",
-    "deskew_ms",
-    "registration_ms",
-    "graph_ms",
-    "map_ms",
-    "total_ms",
-)
 
 
 @dataclass(frozen=True)
@@ -76,18 +62,149 @@ class MapPlan:
 
 
 @dataclass
+class FrameResult:
+    """What the pipeline made of one sweep.
+
+    ``odometry`` is the light per-sweep record the run keeps; the rest lives only as long as the
+    caller holds it. The slots ``detections`` .. ``labels`` are filled by the object and mapping
+    stages where they run (None where they did not).
+    """
+
+    odometry: SweepResult
+    estimate: SweepEstimate = field(repr=False)
+    detections: FrameDetections | None = None  # lidar boxes in the lidar frame, image boxes
+    tracks: TrackReport | None = None  # confirmed tracks in map
+    futures: Futures | None = None  # their predicted positions
+    labels: np.ndarray | None = None  # (N,) uint32 per input point: 9 static, 251 moving, 0 unused
+
+    @property
+    def index(self) -> int:
+        return self.odometry.index
+
+    @property
+    def stamp_ns(self) -> int:
+        return self.odometry.stamp_ns
+
+    @property
+    def T_map_lidar(self) -> np.ndarray:
+        """(4, 4) the pose at the sweep start, as estimated at this sweep."""
+        return self.odometry.T_map_lidar
+
+    @property
+    def sweep(self) -> Sweep:
+        """The input sweep, as read from the bag."""
+        return self.estimate.sweep
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(N,) bool: the input points the odometry used (finite, in range, timed)."""
+        return self.estimate.valid
+
+    @property
+    def motion(self) -> SweepMotion:
+        """The lidar's motion over the sweep, in its start frame."""
+        return self.estimate.motion
+
+    def points(self) -> np.ndarray:
+        """(V, 3) the valid points deskewed to the lidar frame at the sweep start, full resolution."""
+        return self.estimate.points()
+
+    @property
+    def timing_ms(self) -> dict[str, float]:
+        return self.odometry.timing_ms
+
+
+class Pipeline:
+    """The stages of a run over one shared factor graph.
+
+    ``T_imu_lidar`` is the lidar's pose in the IMU frame; ``use_imu=False`` runs lidar-only.
+    Build one for a bag with :meth:`from_bag`.
+    """
+
+    def __init__(
+        self,
+        cfg: Config,
+        T_imu_lidar: np.ndarray | None = None,
+        use_imu: bool = True,
+        plan: MapPlan | None = None,
+    ):
+        self.cfg = cfg
+        self.plan = plan
+        T = np.eye(4) if T_imu_lidar is None else np.asarray(T_imu_lidar, dtype=np.float64)
+        self.graph = LioGraph(cfg.slam, T, use_imu)
+        self.odometry = Odometry(cfg.slam, T, use_imu, graph=self.graph)
+        self.sweeps: list[SweepResult] = []
+
+    @staticmethod
+    def from_bag(bag: BagReader, cfg: Config | None = None) -> Pipeline:
+        """The pipeline for ``bag``: its topics and extrinsic planned (a one-line error where
+        the bag cannot be mapped), ``pipeline.plan`` says what was chosen."""
+        cfg = cfg or Config()
+        plan = plan_run(bag, cfg)
+        return Pipeline(cfg, plan.T_imu_lidar, use_imu=not plan.lidar_only, plan=plan)
+
+    def frames(self, bag: BagReader) -> Iterator[Frame]:
+        """The bag's frames (sweep + IMU since the last one) for the planned topics."""
+        if self.plan is None:
+            raise RugslamError("this pipeline was not planned from a bag: build it with Pipeline.from_bag")
+        io = self.cfg.io
+        return iter_frames(
+            bag, self.plan.topics.lidar, self.plan.topics.imu, None, io.max_image_offset_s, io.max_latency_s
+        )
+
+    def step(self, frame: Frame) -> FrameResult:
+        """One sweep through every stage."""
+        estimate = self.odometry.estimate(frame)  # predict, deskew, register, keyframe?
+        # object stages add their landmark factors to self.graph here, before the solve
+        if estimate.solve:
+            t0 = time.perf_counter()
+            self.graph.update()
+            estimate.timing_ms["graph"] += 1e3 * (time.perf_counter() - t0)
+        sweep = self.odometry.commit(estimate)  # optimised pose, loop closure, local map
+        self.sweeps.append(sweep)
+        return FrameResult(sweep, estimate)
+
+    def results(self) -> Results:
+        """The run so far: final trajectory, keyframes, per-sweep records and the raw map."""
+        grid = VoxelMap(self.cfg.slam.map_export_voxel_m)
+        for kf in self.odometry.keyframe_list:
+            grid.add(transform_points(kf.T_map_lidar, kf.map_points))
+        return Results(
+            trajectory=self.odometry.trajectory(),
+            keyframes=self.odometry.keyframes(),
+            sweeps=list(self.sweeps),
+            loop_closures=len(self.odometry.loop_closures),
+            raw_map_points=grid.points,
+            _odometry=self.odometry,
+        )
+
+
+@dataclass
 class MapRun:
     """A finished (or interrupted) run: its results and where they were written."""
 
     output: Path
     plan: MapPlan
-    sweeps: list[SweepResult] = field(default_factory=list)
-    trajectory: Trajectory | None = None
-    keyframes: int = 0
-    loop_closures: int = 0
-    map_points: int = 0
+    results: Results | None = None
     wall_s: float = 0.0
     interrupted: bool = False
+    sweeps: list[SweepResult] = field(default_factory=list)
+
+    @property
+    def trajectory(self):
+        return self.results.trajectory if self.results else None
+
+    @property
+    def keyframes(self) -> int:
+        return len(self.results.keyframes) if self.results else 0
+
+    @property
+    def loop_closures(self) -> int:
+        return self.results.loop_closures if self.results else 0
+
+    @property
+    def map_points(self) -> int:
+        return len(self.results.raw_map()) if self.results else 0
 
     @property
     def failed_registrations(self) -> int:
@@ -101,6 +218,8 @@ class MapRun:
         state = "interrupted after" if self.interrupted else "mapped"
         traj = self.trajectory
         length = float(np.sum(np.linalg.norm(np.diff(traj.poses[:, :3, 3], axis=0), axis=1))) if traj else 0.0
+        from rugslam.outputs import RUN_FILES
+
         return "\n".join(
             [
                 f"{state} {len(self.sweeps)} sweeps in {self.wall_s:.1f} s "
@@ -108,7 +227,7 @@ class MapRun:
                 f"  trajectory {length:.1f} m, {self.keyframes} keyframes, "
                 f"{self.loop_closures} loop closures, {self.failed_registrations} failed registrations",
                 f"  map {self.map_points} points",
-                f"  outputs in {self.output}: poses_tum.txt poses_kitti.txt map.pcd config.yaml timing.csv",
+                f"  outputs in {self.output}: {' '.join(RUN_FILES)}",
             ]
         )
 
@@ -153,86 +272,61 @@ def run_map(
     on_plan: Callable[[MapPlan], None] | None = None,
     frames: Callable[[Iterable[Frame]], Iterator[Frame]] | None = None,
 ) -> MapRun:
-    """Map ``bag_path`` into ``output``; see the module doc for the files written.
+    """Map ``bag_path`` into ``output``; see :mod:`rugslam.outputs` for the files written.
 
-    ``on_plan`` is called with the pre-check before the loop starts; ``frames`` may wrap the
-    frame iterator (tests use it to interrupt a run).
+    ``output`` is checked before any work. ``on_plan`` is called with the pre-check before the
+    loop starts; ``frames`` may wrap the frame iterator (tests use it to interrupt a run).
     """
+    from rugslam.outputs import write_run
+
     cfg = cfg or Config()
-    out = Path(output)
+    out = check_output_dir(output)
     with open_bag(bag_path) as bag:
-        plan = plan_run(bag, cfg)
+        pipeline = Pipeline.from_bag(bag, cfg)
         if on_plan is not None:
-            on_plan(plan)
-        odometry = Odometry(cfg.slam, plan.T_imu_lidar, use_imu=not plan.lidar_only)
-        run = MapRun(out, plan)
-        source: Iterable[Frame] = iter_frames(
-            bag, plan.topics.lidar, plan.topics.imu, None, cfg.io.max_image_offset_s, cfg.io.max_latency_s
-        )
+            on_plan(pipeline.plan)
+        run = MapRun(out, pipeline.plan)
+        source: Iterable[Frame] = pipeline.frames(bag)
         if frames is not None:
             source = frames(source)
         started = time.perf_counter()
         with graceful_interrupt() as stop:
             try:
-                _loop(odometry, source, run, max_frames, progress, stop)
+                _loop(pipeline, source, max_frames, progress, stop)
             except KeyboardInterrupt:  # a second Ctrl-C, or one raised while reading the bag
                 run.interrupted = True
         run.interrupted = run.interrupted or stop.requested
         run.wall_s = time.perf_counter() - started
+    run.sweeps = pipeline.sweeps
     if not run.sweeps:
         raise RugslamError(f"{bag_path}: no sweep was processed, nothing to write")
-    _write_outputs(odometry, run, cfg)
+    if not any(s.num_points for s in run.sweeps):
+        raise RugslamError(
+            f"{bag_path}: none of the {len(run.sweeps)} sweeps has a usable point "
+            f"(finite, within slam.min_range_m..max_range_m): nothing to map"
+        )
+    run.results = pipeline.results()
+    # a first Ctrl-C while writing waits for the set to be whole; a second abandons it (the
+    # previous set stays, the staging folder is removed)
+    with graceful_interrupt() as stop_writing:
+        write_run(out, run.results, cfg)
+    run.interrupted = run.interrupted or stop_writing.requested
     return run
 
 
 def _loop(
-    odometry: Odometry,
-    frames: Iterable[Frame],
-    run: MapRun,
-    max_frames: int | None,
-    progress: bool,
-    stop: StopRequest,
+    pipeline: Pipeline, frames: Iterable[Frame], max_frames: int | None, progress: bool, stop: StopRequest
 ) -> None:
     """Process frames until the bag ends, ``max_frames`` are done, or Ctrl-C asks to stop
-    (checked between frames, so the odometry's state is always whole)."""
+    (checked between frames, so every stage's state is always whole)."""
     from tqdm import tqdm
 
     bar = tqdm(total=max_frames, unit="sweep", desc="map", disable=not progress)
     try:
         for frame in frames:
-            if stop.requested or (max_frames is not None and len(run.sweeps) >= max_frames):
+            if stop.requested or (max_frames is not None and len(pipeline.sweeps) >= max_frames):
                 break
-            run.sweeps.append(odometry.process(frame))
+            pipeline.step(frame)
             bar.update(1)
     finally:
         bar.close()
-
-
-def _write_outputs(odometry: Odometry, run: MapRun, cfg: Config) -> None:
-    out = run.output
-    out.mkdir(parents=True, exist_ok=True)
-    run.trajectory = odometry.trajectory()
-    write_tum(out / "poses_tum.txt", run.trajectory)
-    write_kitti(out / "poses_kitti.txt", run.trajectory)
-    grid = VoxelMap(cfg.slam.map_export_voxel_m)
-    for kf in odometry.keyframe_list:
-        grid.add(transform_points(kf.T_map_lidar, kf.map_points))
-    write_pcd(out / "map.pcd", grid.points)
-    write_config(cfg, out / "config.yaml")
-    atomic_write_text(out / "timing.csv", timing_csv(run.sweeps))
-    run.keyframes = len(odometry.keyframe_list)
-    run.loop_closures = len(odometry.loop_closures)
-    run.map_points = len(grid)
-
-
-def timing_csv(sweeps: list[SweepResult]) -> str:
-    """CSV text, one row per sweep (see TIMING_COLUMNS)."""
-    rows = [",".join(TIMING_COLUMNS)]
-    for s in sweeps:
-        t = s.timing_ms
-        rows.append(
-            f"{s.index},{s.stamp_ns},{s.num_points},{s.num_source},{int(s.keyframe)},{int(s.registered)},"
-            f"{s.inlier_fraction:.3f},{t['deskew']:.2f},{t['registration']:.2f},{t['graph']:.2f},"
-            f"{t['map']:.2f},{sum(t.values()):.2f}"
-        )
-    return "\n".join(rows) + "\n"

@@ -15,7 +15,8 @@ from rugslam.io.bag_writer import BagWriter
 from rugslam.io.frames import iter_frames
 from rugslam.io.poses import read_kitti, read_tum
 from rugslam.mapping.export import read_pcd
-from rugslam.pipeline import TIMING_COLUMNS, run_map
+from rugslam.outputs import TIMING_COLUMNS
+from rugslam.pipeline import run_map
 
 
 @pytest.fixture(scope="module")

@@ -25,12 +25,10 @@ import numpy as np
 from rugslam.config import Config
 from rugslam.eval.trajectory import evaluate
 from rugslam.io.bag_reader import open_bag
-from rugslam.io.frames import find_topics, iter_frames
 from rugslam.io.poses import read_tum
-from rugslam.slam.odometry import Odometry
+from rugslam.pipeline import Pipeline
+from rugslam.slam.odometry import STAGES
 from rugslam.types import Trajectory
-
-STAGES = ("deskew", "registration", "graph", "map")
 
 
 def simulate(scenario: str, work: Path, duration_s: float | None) -> Path:
@@ -60,20 +58,16 @@ def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
     stamps, kiss_poses, stage_ms = [], [], []
     wall = {"rugslam": 0.0, "kiss-icp": 0.0, "decode": 0.0}
     with open_bag(recording / "bag") as bag:
-        topics = find_topics(bag)
-        lidar_frame = next(iter(bag.messages([topics.lidar])))[2].header.frame_id
-        imu_frame = next(iter(bag.messages([topics.imu])))[2].header.frame_id
-        bag_T_imu_lidar = bag.transform_tree().lookup(imu_frame, lidar_frame)
-        odometry = Odometry(cfg.slam, bag_T_imu_lidar)
+        pipeline = Pipeline.from_bag(bag, cfg)
         kiss = kiss_icp(cfg)
-        frames = iter_frames(bag, topics.lidar, topics.imu)
+        frames = pipeline.frames(bag)
         while True:
             t0 = time.perf_counter()
             frame = next(frames, None)
             t1 = time.perf_counter()
             if frame is None:
                 break
-            result = odometry.process(frame)
+            result = pipeline.step(frame)
             t2 = time.perf_counter()
             kiss.register_frame(frame.sweep.xyz, frame.sweep.time.astype(np.float64))
             t3 = time.perf_counter()
@@ -83,13 +77,14 @@ def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
             stamps.append(frame.sweep.stamp_ns)
             kiss_poses.append(kiss.last_pose.copy())
             stage_ms.append([result.timing_ms[s] for s in STAGES])
+    results = pipeline.results()
     n = len(stamps)
     estimates = {
-        "rugslam": odometry.trajectory(),
+        "rugslam": results.trajectory,
         "kiss-icp": Trajectory(np.array(stamps, np.int64), np.array(kiss_poses)),
     }
     rows = {}
-    T_imu_lidar = bag_T_imu_lidar
+    T_imu_lidar = pipeline.plan.T_imu_lidar if pipeline.plan.T_imu_lidar is not None else np.eye(4)
     for name, est in estimates.items():
         e, offset = (
             best_reference_time(est, recording, T_imu_lidar)
@@ -108,8 +103,8 @@ def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
         {f"{s}_ms": float(v) for s, v in zip(STAGES, np.mean(stage_ms, axis=0), strict=True)}
     )
     rows["rugslam"]["decode_ms"] = 1e3 * wall["decode"] / n
-    rows["rugslam"]["keyframes"] = len(odometry.keyframe_list)
-    rows["rugslam"]["loops"] = len(odometry.loop_closures)
+    rows["rugslam"]["keyframes"] = len(results.keyframes)
+    rows["rugslam"]["loops"] = results.loop_closures
     return rows
 
 

@@ -149,7 +149,7 @@ class Odometry:
         self.use_imu = use_imu
         self.T_imu_lidar = np.eye(4) if T_imu_lidar is None else np.asarray(T_imu_lidar, dtype=np.float64)
         self.T_lidar_imu = np.linalg.inv(self.T_imu_lidar)
-        self.graph = graph or LioGraph(slam, self.T_imu_lidar, use_imu)
+        self.graph = graph if graph is not None else LioGraph(slam, self.T_imu_lidar, use_imu)
         self.params = self.graph.params
         self.settings = RegistrationSettings.from_config(slam)
         # the sweep is registered coarser than the map it is registered to (KISS-ICP does so too):

@@ -1,0 +1,64 @@
+"""The files of a `rugslam map` run: written from a finished :class:`~rugslam.results.Results`.
+
+Computation never writes; this module only writes. The whole set goes into the output folder
+as one :class:`~rugslam.io.output_set.OutputSet` (staged beside it, moved in at the end), so an
+interrupted write leaves the previous complete set or the new one, never a mix:
+
+- ``poses_tum.txt`` / ``poses_kitti.txt``: T_map_lidar at each sweep start (one line per sweep);
+- ``map.pcd``: the registered points, one centroid per ``map_export_voxel_m`` voxel;
+- ``config.yaml``: the effective configuration;
+- ``timing.csv``: per sweep, the milliseconds of each stage and whether registration succeeded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from rugslam.config import Config, write_config
+from rugslam.io.files import atomic_write_text
+from rugslam.io.output_set import OutputSet
+from rugslam.io.poses import write_kitti, write_tum
+from rugslam.mapping.export import write_pcd
+from rugslam.results import Results
+from rugslam.slam.odometry import STAGES, SweepResult
+
+#: The columns of timing.csv, in order.
+TIMING_COLUMNS = (
+    "index",
+    "stamp_ns",
+    "points",
+    "source_points",
+    "keyframe",
+    "registered",
+    "inlier_fraction",
+    *(f"{stage}_ms" for stage in STAGES),
+    "total_ms",
+)
+
+#: The files every run writes.
+RUN_FILES = ("poses_tum.txt", "poses_kitti.txt", "map.pcd", "config.yaml", "timing.csv")
+
+
+def write_run(output: str | Path, results: Results, cfg: Config) -> list[str]:
+    """Write a run's files into ``output`` as one set; returns their names."""
+    with OutputSet(output) as staged:
+        write_tum(staged / "poses_tum.txt", results.trajectory)
+        write_kitti(staged / "poses_kitti.txt", results.trajectory)
+        write_pcd(staged / "map.pcd", results.raw_map())
+        write_config(cfg, staged / "config.yaml")
+        atomic_write_text(staged / "timing.csv", timing_csv(results.sweeps))
+    return list(RUN_FILES)
+
+
+def timing_csv(sweeps: Sequence[SweepResult]) -> str:
+    """CSV text, one row per sweep (see TIMING_COLUMNS)."""
+    rows = [",".join(TIMING_COLUMNS)]
+    for s in sweeps:
+        t = s.timing_ms
+        stages = ",".join(f"{t[stage]:.2f}" for stage in STAGES)
+        rows.append(
+            f"{s.index},{s.stamp_ns},{s.num_points},{s.num_source},{int(s.keyframe)},{int(s.registered)},"
+            f"{s.inlier_fraction:.3f},{stages},{sum(t.values()):.2f}"
+        )
+    return "\n".join(rows) + "\n"
