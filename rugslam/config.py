@@ -326,6 +326,12 @@ class Config(Section):
 # YAML <-> models
 
 
+def default(model: type[BaseModel], name: str) -> Any:
+    """The default of field ``name`` of a config model: for code whose own defaults must be the
+    models' (the models are the single source of truth)."""
+    return model.model_fields[name].get_default(call_default_factory=True)
+
+
 def load_yaml(path: str | Path) -> dict[str, Any]:
     """Read a YAML mapping, turning I/O and syntax problems into a ConfigError."""
     path = Path(path)

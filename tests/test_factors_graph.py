@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rugslam.factors.isam import GraphError, Isam, X
-from rugslam.factors.lidar import FactorError, between_factor, pose_prior, relative_pose
+from rugslam.factors.lidar import FactorError, between_factor, pose_prior
 
 
 def _pose(yaw: float, xyz) -> np.ndarray:
@@ -46,12 +46,12 @@ def test_wrapper_falls_back_to_qr_and_solves_it():
     T01 = _loose_heading_problem(isam)
     isam.update()
     assert isam.factorization == "QR"
-    np.testing.assert_allclose(relative_pose(isam.pose(0), isam.pose(1)), T01, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.inv(isam.pose(0)) @ isam.pose(1), T01, atol=1e-6)
     # later updates keep working on QR, with the factors from before the switch
     isam.add(between_factor(1, 2, T01, np.diag([1e8] * 6)))
     isam.insert(X(2), gtsam.Pose3(isam.pose(1)))
     isam.update()
-    np.testing.assert_allclose(relative_pose(isam.pose(0), isam.pose(2)), T01 @ T01, atol=1e-6)
+    np.testing.assert_allclose(np.linalg.inv(isam.pose(0)) @ isam.pose(2), T01 @ T01, atol=1e-6)
     assert isam.num_factors == 3
 
 

@@ -48,11 +48,6 @@ def between_factor(
     )
 
 
-def relative_pose(T_map_i: np.ndarray, T_map_j: np.ndarray) -> np.ndarray:
-    """T_i_j = T_map_i^-1 T_map_j."""
-    return np.linalg.inv(T_map_i) @ T_map_j
-
-
 def pose_prior(i: int, T_map_i: np.ndarray, sigma_rot_rad: np.ndarray, sigma_trans_m: np.ndarray):
     """Prior on X(i) with per-axis standard deviations (roll, pitch, yaw rad; x, y, z m)."""
     sigmas = np.concatenate([np.broadcast_to(sigma_rot_rad, 3), np.broadcast_to(sigma_trans_m, 3)])

@@ -137,8 +137,10 @@ def imu_motion(
     """The body's motion over [start, end] by IMU propagation, at every IMU sample.
 
     Needs the attitude (gravity's direction) and velocity at the start, as the odometry loop
-    knows them from its last state. With ``params.body_P_sensor`` set to T_lidar_imu the poses
-    are the lidar's.
+    knows them from its last state. The poses are the IMU's: conjugate them with the extrinsic
+    (``T_lidar_imu T_start_t T_imu_lidar``) for the lidar's, as the odometry does. (GTSAM's
+    ``body_P_sensor`` would do it inside, but omits the angular-acceleration lever-arm term:
+    see rugslam.slam.graph.)
     """
     pim = gtsam.PreintegratedCombinedMeasurements(params, bias or gtsam.imuBias.ConstantBias())
     start = gtsam.NavState(

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from rugslam.config import SlamConfig, default
 from rugslam.geometry import rotation_angle, transform_points
 from rugslam.types import NS_PER_S
 
@@ -23,9 +24,9 @@ from rugslam.types import NS_PER_S
 class KeyframePolicy:
     """When a sweep becomes a keyframe; units in the names."""
 
-    distance_m: float = 1.0
-    angle_rad: float = 0.2
-    max_interval_s: float = 2.0
+    distance_m: float = default(SlamConfig, "keyframe_distance_m")
+    angle_rad: float = default(SlamConfig, "keyframe_angle_rad")
+    max_interval_s: float = default(SlamConfig, "keyframe_max_interval_s")
 
     def is_keyframe(self, T_map_last: np.ndarray, T_map_now: np.ndarray, elapsed_ns: int) -> bool:
         """True when ``T_map_now`` is far enough (or long enough) from the last keyframe."""

@@ -25,15 +25,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 import small_gicp
 
+from rugslam.config import SlamConfig, default
 from rugslam.errors import RugslamError
-
-if TYPE_CHECKING:
-    from rugslam.config import SlamConfig
 
 METHODS = ("gicp", "vgicp")
 
@@ -46,13 +43,14 @@ class RegistrationError(RugslamError):
 class RegistrationSettings:
     """How to preprocess and register; units in the names."""
 
-    method: str = "gicp"
-    voxel_m: float = 0.25  # source (and target) downsampling
-    neighbors: int = 10  # points per covariance estimate
-    max_iterations: int = 30
-    vgicp_voxel_m: float = 1.0  # VGICP's Gaussian voxel size
-    min_sigma_m: float = 0.01  # covariance floor, translation
-    min_sigma_rad: float = 0.002  # covariance floor, rotation
+    # defaults: the config's (SlamConfig), for tests and tools that build settings by hand
+    method: str = default(SlamConfig, "registration_method")
+    voxel_m: float = default(SlamConfig, "registration_voxel_m")  # source (and target) downsampling
+    neighbors: int = default(SlamConfig, "registration_neighbors")  # points per covariance estimate
+    max_iterations: int = default(SlamConfig, "registration_max_iterations")
+    vgicp_voxel_m: float = 1.0  # m, VGICP's Gaussian voxel size (from_config: the local map's)
+    min_sigma_m: float = default(SlamConfig, "lidar_min_sigma_m")  # covariance floor, translation
+    min_sigma_rad: float = default(SlamConfig, "lidar_min_sigma_rad")  # covariance floor, rotation
     num_threads: int = 1
 
     def __post_init__(self) -> None:

@@ -1,4 +1,4 @@
-"""The library call the pipeline uses: tracks' histories in, batched futures out.
+"""Trajectory prediction as a library call: tracks' histories in, batched futures out.
 
 MANTRA proposes K candidate futures per track; the Kalman filter, rolled out over the
 selection horizon (1 s), picks among them. ``Selection.rule`` says how:
@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from rugslam.config import PredictionConfig
+from rugslam.config import PredictionConfig, default
 from rugslam.errors import RugslamError
 from rugslam.objects.prediction.baselines import kalman_filter
 from rugslam.objects.prediction.data import normalizer_for
@@ -39,9 +39,9 @@ class PredictionError(RugslamError):
 class Selection:
     """How the Kalman rollout turns K candidates into one future (see the module docstring)."""
 
-    rule: str = "blend"  # "nearest" (the paper) or "blend"
-    horizon_s: float = 1.0  # s, the rollout compared with the candidates
-    min_steps: int = 3  # points the comparison covers at least
+    rule: str = default(PredictionConfig, "selection_rule")  # "nearest" (the paper) or "blend"
+    horizon_s: float = default(PredictionConfig, "selection_horizon_s")  # s, the rollout compared
+    min_steps: int = default(PredictionConfig, "selection_min_steps")  # points compared at least
     temperature_m: float = 0.0  # m, spread of the blend's weights; 0 = the nearest candidate alone
     kf_weight: float = 0.0  # share of the Kalman rollout in the blend, in [0, 1]
 
@@ -153,7 +153,7 @@ class Predictor:
 
     @classmethod
     def from_config(cls, cfg: PredictionConfig) -> Predictor:
-        """The pipeline's predictor: the model in ``cfg.model_dir``, or the Kalman filter alone."""
+        """The configured predictor: the model in ``cfg.model_dir``, or the Kalman filter alone."""
         from rugslam.objects.prediction.io import load_model
 
         if cfg.model_dir is None:
