@@ -40,6 +40,7 @@ _READ_ERRORS = (
     IndexError,
     KeyError,
     OSError,
+    OverflowError,  # a damaged size field in an mcap chunk
 )
 
 

@@ -36,6 +36,9 @@ ROLE_TYPES: dict[str, tuple[str, ...]] = {
     "odometry": ("nav_msgs/msg/Odometry",),
     "tf": ("tf2_msgs/msg/TFMessage",),
 }
+#: s, largest |per-point time| taken as real: no sweep lasts this long, so larger values (a
+#: corrupt 3e38) are damage, and would put the sweep's end beyond any int64 stamp.
+MAX_POINT_TIME_S = 10.0
 #: How messages name each role ("not an IMU message").
 _ROLE_NAMES = {"lidar": "a lidar", "imu": "an IMU", "camera": "a camera", "camera_info": "a camera_info"}
 #: Name fragments that make a topic the better pick when several share a role (earlier wins).
@@ -184,19 +187,22 @@ class _FrameAssembler:
         self.sweeps.append(sweep)
 
     def _checked_times(self, sweep: Sweep) -> Sweep:
-        """``sweep`` with its per-point times usable: NaN / inf times (corruption) become 0 s.
+        """``sweep`` with its per-point times usable: NaN / inf / absurd times (damage) become 0 s.
 
-        A point time that is not finite cannot place the point within the sweep, and would end
-        the whole run when the sweep's end is computed. The sweep stays (its points are
-        placed at the sweep start); a sweep with no finite time at all becomes untimed.
+        A point time that is not finite (or beyond MAX_POINT_TIME_S) cannot place the point
+        within the sweep, and would end the whole run when the sweep's end is computed. The
+        points stay, in bag order (per-point outputs such as labels follow that order), placed
+        at the sweep start; a sweep with no usable time at all becomes untimed.
         """
         if sweep.time is None or len(sweep.time) == 0:
             return sweep
-        finite = np.isfinite(sweep.time)
+        finite = _usable_times(sweep.time)
         if finite.all():
             return sweep
         self._warn_once(
-            "nan_times", f"{self.source}: non-finite per-point times in a lidar sweep; treating them as 0 s"
+            "nan_times",
+            f"{self.source}: per-point times that are NaN, infinite or beyond {MAX_POINT_TIME_S:g} s "
+            "in a lidar sweep; treating them as 0 s",
         )
         time = None if not finite.any() else np.where(finite, sweep.time, 0).astype(sweep.time.dtype)
         return dataclasses.replace(sweep, time=time)
@@ -270,11 +276,17 @@ class _FrameAssembler:
             log.warning(text)
 
 
+def _usable_times(time: np.ndarray) -> np.ndarray:
+    """Mask of per-point times that are finite and within MAX_POINT_TIME_S."""
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(time) & (np.abs(time) <= MAX_POINT_TIME_S)
+
+
 def _sweep_end(sweep: Sweep) -> int:
     """Stamp (ns) of the sweep's last point: start + largest per-point time."""
     if sweep.time is None or len(sweep.time) == 0:
         return sweep.stamp_ns
-    finite = sweep.time[np.isfinite(sweep.time)]  # the assembler clears them; a direct caller may not
+    finite = sweep.time[_usable_times(sweep.time)]  # the assembler clears them; a direct caller may not
     if len(finite) == 0:
         return sweep.stamp_ns
     return sweep.stamp_ns + int(round(float(np.max(finite)) * NS_PER_S))

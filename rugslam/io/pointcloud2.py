@@ -193,11 +193,13 @@ def _relative_seconds(values: np.ndarray, stamp_ns: int) -> np.ndarray:
         return np.zeros(0, np.float32)
     if values.dtype.kind == "f":
         seconds = values.astype(np.float64)
-        if np.nanmax(np.abs(seconds)) > _ABSOLUTE_S:
+        # the median: one corrupt value (inf, 3e38) must not make every time look absolute
+        finite = np.abs(seconds[np.isfinite(seconds)])
+        if finite.size and np.median(finite) > _ABSOLUTE_S:
             seconds = seconds - stamp_ns / NS_PER_S
         return seconds.astype(np.float32)
     nanoseconds = values.astype(np.int64)
-    if np.abs(nanoseconds).max() > _ABSOLUTE_NS:
+    if np.median(np.abs(nanoseconds)) > _ABSOLUTE_NS:
         nanoseconds = nanoseconds - stamp_ns
     return (nanoseconds / NS_PER_S).astype(np.float32)
 
