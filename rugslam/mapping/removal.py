@@ -1,0 +1,280 @@
+"""The clean static map, online: remove dynamic points by tracks and by residual + free space.
+
+:class:`StaticMapper` owns the whole flow the pipeline calls once per sweep:
+
+    mapper = StaticMapper(cfg.mapping, voxel_m=cfg.slam.map_export_voxel_m)
+    for each sweep:  done = mapper.add_sweep(index, points_map, times_ns, valid, tracks, T_map_lidar)
+    done += mapper.finish()          # (index, labels uint32 per input point) for every sweep
+    mapper.static_points(), mapper.raw_points()
+
+**Delay buffer.** A sweep is held for ``delay_sweeps`` sweeps before it is decided and
+committed, so that what is learnt later still applies to it: a track confirmed at sweep k
+(the paper: 3 measured frames) has its box extrapolated back over its tentative frames, a
+track re-found after misses is interpolated across the gap, and the rays of the following
+sweeps give free-space evidence about where an object has just been.
+
+**By tracks.** Every valid point inside a tracked box, the box taken at the point's own time
+(:mod:`rugslam.mapping.track_boxes`: interpolated, extrapolated back ``backward_horizon_s``
+and forward ``forward_horizon_s`` after the last report, by the predicted future when given),
+grown by ``box_margin_m`` (+ ``position_std_k`` stds), with only ``floor_margin_m`` below.
+Tracks that never moved (a parked trolley) are removed too, by default
+(``remove_stationary``): the tracker reports only the dynamic classes, such an object is not
+infrastructure (it will be gone on the next visit), and the benchmark's truth counts every
+actor as dynamic. On a track's first report the committed map voxels inside its box are
+deleted (``delete_on_birth``): an object that stood still while it was far and undetected
+left voxels that no later sweep's labels can take back.
+
+**By residual + free space** (for what detection missed). Per voxel of the sweep (``voxel_m``,
+at its points' mean time): a voxel that the static map already holds is explained; otherwise
+its residual against the map's local plane, s = r_plane / sqrt(||P||)
+(:mod:`rugslam.mapping.surface`), must exceed ``residual_threshold`` (no surface: s = inf) to
+make it a candidate, and a candidate is removed only if the rays of at least
+``min_free_sweeps`` other sweeps (the ``free_history_sweeps`` before it and the delayed ones
+after it; :mod:`rugslam.mapping.visibility`) passed through its place: seen free, so
+something moved there. A candidate in space no ray has crossed is new static structure
+coming into view, and is kept.
+
+Labels are per input point (9 static, 251 moving, 0 where not valid); the maps hold voxel
+centroids of the kept points (static) and of every valid point (raw).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from rugslam.config import MappingConfig
+from rugslam.io.labels import moving_labels
+from rugslam.mapping.static_map import StaticMap, VoxelGroups, group_by_voxel, points_in_boxes
+from rugslam.mapping.surface import SurfaceCells
+from rugslam.mapping.track_boxes import BoxSettings, TrackBoxes
+from rugslam.mapping.visibility import RangeImage
+from rugslam.types import NS_PER_S, Futures, TrackedObject
+
+
+@dataclass
+class _Pending:
+    """A sweep waiting in the delay buffer."""
+
+    index: int
+    n_input: int  # points of the input sweep (labels cover them all)
+    valid_idx: np.ndarray  # (M,) indices of the valid input points
+    points: np.ndarray  # (M, 3) m in map
+    times_ns: np.ndarray  # (M,) int64
+    intensity: np.ndarray | None  # (M,)
+    groups: VoxelGroups
+    sums: np.ndarray  # (V, 3) m, per voxel
+    centroids: np.ndarray  # (V, 3) m
+    image: RangeImage | None
+
+
+@dataclass
+class SweepCounts:
+    """What the mapper decided for one sweep (for reports and tuning)."""
+
+    index: int
+    points: int
+    by_tracks: int
+    by_residual: int
+    candidates: int
+    ms: float
+
+
+def box_settings(cfg: MappingConfig) -> BoxSettings:
+    return BoxSettings(
+        cfg.box_margin_m,
+        cfg.floor_margin_m,
+        cfg.position_std_k,
+        cfg.backward_horizon_s,
+        cfg.forward_horizon_s,
+        cfg.extrapolation_growth_mps,
+        cfg.remove_stationary,
+        cfg.stationary_travel_m,
+    )
+
+
+class StaticMapper:
+    """Per-sweep dynamic-point removal, labels, and the incremental static and raw maps."""
+
+    def __init__(self, cfg: MappingConfig | None = None, voxel_m: float = 0.2) -> None:
+        self.cfg = cfg or MappingConfig()
+        self.voxel_m = float(voxel_m)
+        self.map = StaticMap(voxel_m, keep_raw=True)  # kept points, and every point (raw layer)
+        self.surface = SurfaceCells(self.cfg.surface_cell_m)
+        self.tracks = TrackBoxes(box_settings(self.cfg))
+        self._pending: deque[_Pending] = deque()
+        self._images: deque[tuple[int, RangeImage]] = deque()  # history + pending sweeps
+        self.counts: list[SweepCounts] = []  # one per committed sweep
+        self.ms: list[float] = []  # per add_sweep / finish call: wall time of the mapper
+
+    # -- the pipeline's calls ------------------------------------------------------------
+
+    def add_sweep(
+        self,
+        index: int,
+        points_map: np.ndarray,
+        times_ns: np.ndarray,
+        valid: np.ndarray | None = None,
+        tracks: Sequence[TrackedObject] = (),
+        T_map_lidar: np.ndarray | None = None,
+        intensity: np.ndarray | None = None,
+        futures: Futures | None = None,
+    ) -> list[tuple[int, np.ndarray]]:
+        """Take sweep ``index``; return the sweeps committed now as (index, labels).
+
+        ``points_map`` (N, 3) m: the whole input sweep in bag order, deskewed into ``map``;
+        ``times_ns`` (N,) int64 absolute time of each point; ``valid`` (N,) bool (default: the
+        finite points), invalid points get label 0; ``tracks``: this sweep's tracked objects
+        (boxes and velocities in ``map``); ``T_map_lidar`` (4, 4): the sensor pose the sweep's
+        rays leave from (its mid-sweep pose if at hand, else its start pose; without one the
+        residual test skips this sweep); ``intensity`` (N,) optional; ``futures``: predicted
+        futures of the tracks (in ``map``), optional.
+        """
+        started = time.perf_counter()
+        points_map = np.asarray(points_map, np.float64)[:, :3]
+        n = len(points_map)
+        # one finiteness test on the coordinates' sum: a third of np.all(np.isfinite(...), axis=1)
+        ok = np.isfinite(points_map[:, 0] + points_map[:, 1] + points_map[:, 2])
+        if valid is not None:
+            ok &= np.asarray(valid, bool)
+        idx = np.flatnonzero(ok)
+        pts = points_map[idx]
+        t = np.asarray(times_ns, np.int64)[idx]
+        groups = group_by_voxel(pts, self.voxel_m)
+        sums = groups.sums(pts)
+        centroids = sums / np.maximum(groups.counts, 1)[:, None]
+        image = None
+        if T_map_lidar is not None and self.cfg.residual and len(centroids):
+            image = RangeImage(centroids, T_map_lidar, self.cfg.range_image_resolution_deg)
+            self._images.append((index, image))
+        inten = None if intensity is None else np.asarray(intensity, np.float64)[idx]
+        self._pending.append(_Pending(index, n, idx, pts, t, inten, groups, sums, centroids, image))
+        for h in self.tracks.update(tracks, futures):
+            if self.cfg.delete_on_birth:
+                self.map.remove_box(h.boxes[-1], self.cfg.box_margin_m, self.cfg.floor_margin_m)
+        done = []
+        while len(self._pending) > self.cfg.delay_sweeps:
+            done.append(self._commit(self._pending.popleft()))
+        self.ms.append((time.perf_counter() - started) * 1000)
+        return done
+
+    def finish(self) -> list[tuple[int, np.ndarray]]:
+        """Commit every sweep still held (end of the bag, or an interrupted run)."""
+        started = time.perf_counter()
+        done = [self._commit(self._pending.popleft()) for _ in range(len(self._pending))]
+        self.ms.append((time.perf_counter() - started) * 1000)
+        return done
+
+    def static_points(self) -> np.ndarray:
+        """(M, 3) m, voxel centroids of the kept points (of every point when ``clean`` is off)."""
+        return self.map.points if self.cfg.clean else self.map.raw_points
+
+    def static_intensities(self) -> np.ndarray:
+        """(M,) mean intensity per voxel of ``static_points`` (0 where none was given)."""
+        return self.map.intensities if self.cfg.clean else self.map.raw_intensities
+
+    def raw_intensities(self) -> np.ndarray:
+        """(M,) mean intensity per voxel of ``raw_points``."""
+        return self.map.raw_intensities
+
+    def raw_points(self) -> np.ndarray:
+        """(M, 3) m, voxel centroids of every valid point (the map with everything)."""
+        return self.map.raw_points
+
+    # -- one sweep's decision --------------------------------------------------------------
+
+    def _commit(self, p: _Pending) -> tuple[int, np.ndarray]:
+        started = time.perf_counter()
+        dyn = self._by_tracks(p) if self.cfg.clean else np.zeros(len(p.points), bool)
+        by_tracks = int(dyn.sum())
+        candidates, by_residual = 0, 0
+        slots = self.map.slots_of(p.groups.keys)  # looked up once: residual test and insert
+        if self.cfg.clean and self.cfg.residual and p.image is not None:
+            voxel_dyn, candidates = self._by_residual(p, slots)
+            extra = voxel_dyn[p.groups.inverse] & ~dyn
+            by_residual = int(extra.sum())
+            dyn |= extra
+        self._insert(p, dyn, slots)
+        labels = np.zeros(p.n_input, np.uint32)
+        labels[p.valid_idx] = moving_labels(dyn)
+        # images older than the history window are no longer needed
+        while self._images and self._images[0][0] < p.index - self.cfg.free_history_sweeps:
+            self._images.popleft()
+        self.tracks.prune(int(p.times_ns.min()) if len(p.times_ns) else 0)
+        ms = (time.perf_counter() - started) * 1000
+        self.counts.append(SweepCounts(p.index, len(p.points), by_tracks, by_residual, candidates, ms))
+        return p.index, labels
+
+    def _by_tracks(self, p: _Pending) -> np.ndarray:
+        """Per valid point: inside some track's box at the point's own time."""
+        dyn = np.zeros(len(p.points), bool)
+        if len(p.points) == 0:
+            return dyn
+        t0, t1 = int(p.times_ns.min()), int(p.times_ns.max())
+        mid = (t0 + t1) // 2
+        half_s = (t1 - t0) / 2 / NS_PER_S
+        reach = np.sqrt(3) * self.voxel_m
+        for h in self.tracks.candidates(t0, t1):
+            box, margin, valid = self.tracks.boxes_at(h, np.array([t0, mid, t1]))
+            if not valid.any():
+                continue
+            # coarse: voxels near the box over the sweep's time span, then exact per point
+            speed = float(np.linalg.norm(h.velocities[-1][:2]))
+            r = float(np.hypot(box[1, 4], box[1, 5]) / 2 + margin.max() + speed * half_s + reach)
+            r += float(np.linalg.norm(box[0, :2] - box[2, :2]))
+            d2 = np.sum((p.centroids[:, :2] - box[1, :2]) ** 2, axis=1)
+            zlo = box[:, 2].min() - box[1, 6] / 2 - self.cfg.floor_margin_m - reach
+            zhi = box[:, 2].max() + box[1, 6] / 2 + margin.max() + reach
+            near = np.flatnonzero((d2 <= r * r) & (p.centroids[:, 2] >= zlo) & (p.centroids[:, 2] <= zhi))
+            if len(near) == 0:
+                continue
+            members = p.groups.members(near)
+            members = members[~dyn[members]]
+            boxes, margins, ok = self.tracks.boxes_at(h, p.times_ns[members])
+            inside = ok & points_in_boxes(p.points[members], boxes, margins, self.cfg.floor_margin_m)
+            dyn[members[inside]] = True
+        return dyn
+
+    def _by_residual(self, p: _Pending, slots: np.ndarray) -> tuple[np.ndarray, int]:
+        """Per voxel of the sweep: unexplained by the static map and seen free by other sweeps."""
+        c = self.cfg
+        explained = self.map.counts_at(slots) > 0
+        cand = np.flatnonzero(~explained)
+        if len(cand):
+            s = self.surface.scores(p.centroids[cand], c.residual_sigma_m, c.surface_min_samples)
+            cand = cand[s > c.residual_threshold]
+        out = np.zeros(len(p.groups), bool)
+        if len(cand) == 0:
+            return out, 0
+        q = p.centroids[cand]
+        free = np.zeros(len(cand), np.int64)
+        for j, image in self._images:
+            if j != p.index:
+                free += image.seen_free(q, c.free_margin_m, c.free_margin_per_m)
+        out[cand] = free >= c.min_free_sweeps
+        return out, len(cand)
+
+    def _insert(self, p: _Pending, dyn: np.ndarray, slots: np.ndarray) -> None:
+        g = p.groups
+        if len(g) == 0:
+            return
+        inten = p.intensity
+        raw_i = None if inten is None else g.sums(inten)
+        raw = (p.sums, g.counts, raw_i)
+        if not self.cfg.clean or not dyn.any():
+            sums, counts, inten_s = p.sums, g.counts, raw_i
+        else:  # the few removed points' share subtracted from the sweep's sums
+            out = np.flatnonzero(dyn)
+            v = g.inverse[out]
+            counts = g.counts - np.bincount(v, minlength=len(g))
+            sums = p.sums - np.stack([np.bincount(v, p.points[out, a], len(g)) for a in range(3)], 1)
+            sums[counts == 0] = 0.0  # exact zeros where every point went
+            inten_s = None if inten is None else raw_i - np.bincount(v, inten[out], len(g))
+        new = (self.map.counts_at(slots) == 0) & (counts > 0)
+        self.map.add_groups(g.keys, sums, counts, inten_s, p.index, slots=slots, raw=raw)
+        # the surface learns each new static voxel once, from its first centroid
+        self.surface.add(sums[new] / counts[new, None])

@@ -1,0 +1,166 @@
+"""Tracked objects' boxes at any instant: interpolated between sweeps, extrapolated a short horizon.
+
+A tracker reports each confirmed track once per sweep (``TrackedObject``: box and velocity in
+``map``). To remove an object's points at each point's own time, the box is needed between
+and beyond those reports:
+
+- between two reports of a track: the centre and heading interpolated linearly (the tracker
+  coasted or the detector missed in between), the size of the later report;
+- before its first report: the track was tentative (the paper confirms after 3 frames) or
+  unseen; its box is extrapolated backwards with the first velocity for ``backward_horizon_s``,
+  which is what cleans the tentative frames retroactively;
+- after its last report (a miss, or the track died): its predicted future (a ``Futures`` record
+  of the prediction stage, when given) or else constant velocity, for ``forward_horizon_s``;
+- every box is grown by ``box_margin_m`` plus ``position_std_k`` times the track's position
+  std when the record carries one (attribute ``position_std_m``), plus
+  ``extrapolation_growth_mps`` per second of extrapolation (the prediction's error grows).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rugslam.mapping.static_map import points_in_boxes
+from rugslam.types import NS_PER_S, Futures, TrackedObject
+
+__all__ = ["BoxSettings", "TrackBoxes", "TrackHistory", "points_in_boxes"]
+
+
+@dataclass
+class BoxSettings:
+    """How far boxes reach in time and space (see the module doc); all from MappingConfig."""
+
+    box_margin_m: float = 0.3
+    floor_margin_m: float = 0.1
+    position_std_k: float = 2.0
+    backward_horizon_s: float = 0.5
+    forward_horizon_s: float = 1.0
+    extrapolation_growth_mps: float = 0.5
+    remove_stationary: bool = True
+    stationary_travel_m: float = 0.5
+
+
+@dataclass
+class TrackHistory:
+    """One track's reports, oldest first."""
+
+    track_id: int
+    class_id: int
+    stamps: list[int] = field(default_factory=list)  # ns
+    boxes: list[np.ndarray] = field(default_factory=list)  # (7,) x y z yaw l w h in map
+    velocities: list[np.ndarray] = field(default_factory=list)  # (3,) m/s
+    stds: list[float] = field(default_factory=list)  # m, 0 when not given
+    future_present_ns: int | None = None
+    future_step_ns: int = 0
+    future: np.ndarray | None = None  # (F, 3) m: centre at present + (k + 1) * step
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        b = np.array(self.boxes)
+        b[:, 3] = np.unwrap(b[:, 3])  # so that interpolated headings do not spin
+        return np.array(self.stamps, np.int64), b, np.array(self.velocities), np.array(self.stds)
+
+    def travel_m(self) -> float:
+        """m, the largest distance of a reported centre from the first one."""
+        c = np.array(self.boxes)[:, :3]
+        return float(np.max(np.linalg.norm(c - c[0], axis=1)))
+
+
+class TrackBoxes:
+    """Histories of every track seen, and their boxes at given instants."""
+
+    def __init__(self, settings: BoxSettings) -> None:
+        self.s = settings
+        self.tracks: dict[int, TrackHistory] = {}
+
+    def update(self, tracks: Sequence[TrackedObject], futures: Futures | None = None) -> list[TrackHistory]:
+        """Add one sweep's reports (and predicted futures); returns the tracks seen for the first time."""
+        born = []
+        for t in tracks:
+            h = self.tracks.get(t.track_id)
+            if h is None:
+                h = self.tracks[t.track_id] = TrackHistory(t.track_id, t.class_id)
+                born.append(h)
+            if h.stamps and t.stamp_ns <= h.stamps[-1]:
+                continue  # a repeated report of the same instant
+            box = np.r_[np.asarray(t.box.center, float), t.box.yaw, np.asarray(t.box.size, float)]
+            std = getattr(t, "position_std_m", None)
+            h.stamps.append(int(t.stamp_ns))
+            h.boxes.append(box)
+            h.velocities.append(np.asarray(t.velocity, float).reshape(3))
+            h.stds.append(float(std) if std is not None else 0.0)
+            h.class_id = t.class_id
+        if futures is not None and len(futures.track_ids):
+            present = max((int(t.stamp_ns) for t in tracks), default=None)
+            for i, tid in enumerate(np.asarray(futures.track_ids).tolist()):
+                h = self.tracks.get(int(tid))
+                if h is None or present is None:
+                    continue
+                f = np.asarray(futures.selected[i], float)
+                if f.shape[1] == 2:  # a 2D prediction keeps the last height
+                    f = np.column_stack([f, np.full(len(f), h.boxes[-1][2])])
+                h.future_present_ns, h.future_step_ns, h.future = present, int(futures.step_ns), f[:, :3]
+        return born
+
+    def prune(self, before_ns: int) -> None:
+        """Forget tracks whose boxes cannot reach instants after ``before_ns``."""
+        horizon = int(self.s.forward_horizon_s * NS_PER_S)
+        gone = [k for k, h in self.tracks.items() if h.stamps[-1] + horizon < before_ns]
+        for k in gone:
+            del self.tracks[k]
+
+    def candidates(self, t0_ns: int, t1_ns: int) -> list[TrackHistory]:
+        """Tracks whose boxes may exist in [t0_ns, t1_ns]."""
+        back = int(self.s.backward_horizon_s * NS_PER_S)
+        fwd = int(self.s.forward_horizon_s * NS_PER_S)
+        out = []
+        for h in self.tracks.values():
+            if h.stamps[0] - back > t1_ns or h.stamps[-1] + fwd < t0_ns:
+                continue
+            if not self.s.remove_stationary and h.travel_m() < self.s.stationary_travel_m:
+                continue  # a parked object is kept when asked (see MappingConfig.remove_stationary)
+            out.append(h)
+        return out
+
+    def boxes_at(self, h: TrackHistory, t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Boxes (M, 7) of track ``h`` at instants ``t_ns`` (M,), their margins (M,) m, and
+        whether the track has a box then (M,) (outside its horizons it has none)."""
+        t_ns = np.asarray(t_ns, np.int64)
+        stamps, boxes, vel, std = h.arrays()
+        rel = (t_ns - stamps[0]).astype(np.float64) / NS_PER_S
+        srel = (stamps - stamps[0]).astype(np.float64) / NS_PER_S
+        out = np.empty((len(t_ns), 7))
+        for a in range(4):  # centre and (unwrapped) heading, linearly between reports
+            out[:, a] = np.interp(rel, srel, boxes[:, a])
+        later = np.clip(np.searchsorted(srel, rel), 0, len(srel) - 1)
+        out[:, 4:7] = boxes[later, 4:7]
+        margin = self.s.box_margin_m + self.s.position_std_k * std[later]
+        before, after = rel < 0, rel > srel[-1]
+        dt_before = -rel[before]
+        out[before, :3] = boxes[0, :3] - vel[0] * dt_before[:, None]
+        margin[before] += self.s.extrapolation_growth_mps * dt_before
+        dt_after = rel[after] - srel[-1]
+        out[after, :3] = self._forward(h, boxes[-1], vel[-1], t_ns[after], dt_after)
+        margin[after] += self.s.extrapolation_growth_mps * dt_after
+        valid = np.ones(len(t_ns), bool)
+        valid[before] = dt_before <= self.s.backward_horizon_s
+        valid[after] = dt_after <= self.s.forward_horizon_s
+        return out, margin, valid
+
+    @staticmethod
+    def _forward(
+        h: TrackHistory, last: np.ndarray, v: np.ndarray, t_ns: np.ndarray, dt: np.ndarray
+    ) -> np.ndarray:
+        """Centres after the last report: the predicted future where it covers, else constant velocity."""
+        cv = last[:3] + v * dt[:, None]
+        if h.future is None or h.future_present_ns is None or h.future_step_ns <= 0:
+            return cv
+        f_t = h.future_present_ns + h.future_step_ns * np.arange(1, len(h.future) + 1)
+        ft = np.r_[h.future_present_ns, f_t].astype(np.float64)
+        fc = np.vstack([last[:3], h.future])
+        inside = (t_ns >= ft[0]) & (t_ns <= ft[-1])
+        for a in range(3):
+            cv[inside, a] = np.interp(t_ns[inside].astype(np.float64), ft, fc[:, a])
+        return cv

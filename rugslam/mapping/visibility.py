@@ -1,0 +1,55 @@
+"""Free-space evidence from range images: was a place seen empty by another sweep's rays?
+
+As Removert and DUFOMap reason: if a ray of sweep j passed through the place of point q and
+ended beyond it, nothing was at q at time j. A point that other sweeps saw through is
+dynamic; a point no other ray reached (a tree first coming into view, a wall behind an
+occluder) has no such evidence and stays static, so new static structure is never removed.
+
+Each sweep keeps one spherical range image about its sensor origin (azimuth x elevation
+bins of ``resolution_deg``), holding the nearest range per pixel (0 = no return: unknown,
+never free). The image is then min-filtered over 3x3 pixels, so a place counts as seen free
+only when the rays around it all went further: at grazing incidence the ground between two
+beams must not look free, nor a thin trunk that one sweep's beams happened to miss.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import minimum_filter
+
+
+class RangeImage:
+    """The nearest return per (elevation, azimuth) pixel of one sweep, about its sensor origin."""
+
+    def __init__(self, points_map: np.ndarray, T_map_lidar: np.ndarray, resolution_deg: float = 1.0) -> None:
+        """``points_map`` (N, 3) m: the sweep's points (e.g. voxel centroids) in ``map``;
+        ``T_map_lidar`` (4, 4): the sensor pose whose origin the rays leave from."""
+        self.res = np.deg2rad(resolution_deg)
+        self.cols = int(np.ceil(2 * np.pi / self.res))
+        self.rows = int(np.ceil(np.pi / self.res)) + 1
+        self.origin = np.asarray(T_map_lidar, float)[:3, 3].copy()
+        self.R_lidar_map = np.asarray(T_map_lidar, float)[:3, :3].T.copy()
+        pix, rng = self._project(np.asarray(points_map, float))
+        flat = np.full(self.rows * self.cols, np.inf, np.float32)
+        np.minimum.at(flat, pix, rng.astype(np.float32))
+        image = flat.reshape(self.rows, self.cols)
+        image[np.isinf(image)] = 0.0  # no return: unknown
+        # 3x3 minimum, wrapping around in azimuth; an unknown neighbour keeps a pixel unknown
+        self.image = minimum_filter(image, size=3, mode=("nearest", "wrap"))
+
+    def _project(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        d = (q - self.origin) @ self.R_lidar_map.T
+        rng = np.linalg.norm(d, axis=1)
+        az = np.arctan2(d[:, 1], d[:, 0])
+        el = np.arctan2(d[:, 2], np.hypot(d[:, 0], d[:, 1]))
+        col = ((az + np.pi) / self.res).astype(np.int64) % self.cols
+        row = np.clip(((el + np.pi / 2) / self.res).astype(np.int64), 0, self.rows - 1)
+        return row * self.cols + col, rng
+
+    def seen_free(self, q_map: np.ndarray, margin_m: float, margin_per_m: float = 0.0) -> np.ndarray:
+        """Whether this sweep's rays went beyond each point (M, 3) by more than
+        ``margin_m + margin_per_m * range`` (m): the place was empty at this sweep's time."""
+        if len(q_map) == 0:
+            return np.zeros(0, bool)
+        pix, rng = self._project(np.asarray(q_map, float))
+        return self.image.ravel()[pix] > rng + margin_m + margin_per_m * rng

@@ -1,0 +1,152 @@
+"""Clean static maps on simulated recordings: rugslam's removal and baselines, scored by `eval map`.
+
+    nice -n 10 python tools/bench_map.py [--work out/map] [--duration 30] [--scenarios sim00 sim01 sim02]
+
+Recordings: ``rugslam sim NAME --duration S`` into WORK/NAME (recorded when missing). Every
+method sees the same sweeps: the bag's points placed in ``map`` with the ground-truth pose at
+each point's own time (what the pipeline's deskew gives with perfect odometry), and writes
+WORK/NAME/METHOD/{labels/, static_map.pcd, poses_tum.txt}, scored by
+:func:`rugslam.eval.map_quality.evaluate_map` (the `rugslam eval map` command).
+Tracks: the simulated detector (TrackingConfig.sim_detector: misses, false positives, noise)
+tracked by rugslam's fusion tracker in ``map`` with the true poses, as tools/bench_tracking_sim.py.
+Methods:
+- rugslam: tracks + residual/free space (MappingConfig defaults);
+- rugslam tracks only / residual only: one half each (residual only = no detector at all);
+- rugslam, perfect detector: the detector without misses or noise (an upper bound);
+- no removal: every point kept (the floor).
+ms per sweep: the mapper's own wall time per sweep (removal + map update), bag decoding excluded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rugslam.config import Config, MappingConfig
+from rugslam.eval.map_quality import MapQuality, evaluate_map, iter_truth_sweeps
+from rugslam.geometry import interpolate_pose
+from rugslam.io.labels import label_path, write_labels
+from rugslam.io.poses import read_tum, write_tum
+from rugslam.mapping.export import write_pcd
+from rugslam.mapping.removal import StaticMapper
+from rugslam.objects.detection import SimDetector, read_truth
+from rugslam.objects.detection.sim_detections import perfect
+from rugslam.objects.tracking.sim import track_fusion
+from rugslam.types import NS_PER_S
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIOS = ("sim00", "sim01", "sim02")
+
+
+def recording(work: Path, name: str, duration_s: float) -> Path:
+    out = work / name
+    if not (out / "ground_truth" / "objects.csv").is_file():
+        from rugslam.sim.record import record
+        from rugslam.sim.scenario import load_scenario
+
+        print(f"recording {name} ({duration_s:.0f} s) into {out} ...", flush=True)
+        record(load_scenario(name), out, duration_s=duration_s, progress=False)
+    return out
+
+
+def sim_tracks(sim: Path, cfg: Config, exact: bool = False) -> list[list]:
+    """Per sweep: the TrackedObject records of the fusion tracker on simulated detections."""
+    truth = read_truth(sim / "ground_truth")
+    det_cfg = perfect(cfg.tracking.sim_detector) if exact else cfg.tracking.sim_detector
+    frames = SimDetector(det_cfg).detect(truth)
+    return [r.records() for r in track_fusion(cfg.tracking, truth, frames)]
+
+
+def run_rugslam(
+    sim: Path, out: Path, mcfg: MappingConfig, tracks: list[list] | None, voxel_m: float,
+    max_sweeps: int | None = None,
+) -> float:  # fmt: skip
+    """Run the StaticMapper over a recording; write its outputs; ms per sweep."""
+    gt = read_tum(sim / "ground_truth" / "lidar_poses_tum.txt")
+    mapper = StaticMapper(mcfg, voxel_m)
+    labels_dir = out / "labels"
+    labels_dir.mkdir(parents=True, exist_ok=True)
+    if labels_dir.is_dir():  # a previous run's labels would be scored too
+        for f in labels_dir.glob("*.label"):
+            f.unlink()
+    for s in iter_truth_sweeps(sim):
+        k = s.index
+        if max_sweeps is not None and k >= max_sweeps:
+            break
+        rel = s.rel_s if s.rel_s is not None else np.zeros(len(s.points_map), np.float32)
+        times = s.stamp_ns + np.round(rel.astype(np.float64) * NS_PER_S).astype(np.int64)
+        T_mid = interpolate_pose(gt.poses[k], gt.poses[min(k + 1, len(gt) - 1)], 0.5)
+        done = mapper.add_sweep(k, s.points_map, times, None, tracks[k] if tracks else (), T_mid, s.intensity)
+        for i, lab in done:
+            write_labels(label_path(labels_dir, i), lab)
+    for i, lab in mapper.finish():
+        write_labels(label_path(labels_dir, i), lab)
+    write_pcd(out / "static_map.pcd", mapper.static_points())
+    write_pcd(out / "raw_map.pcd", mapper.raw_points())
+    write_tum(out / "poses_tum.txt", gt)
+    return float(np.mean(mapper.ms[:-1])) if len(mapper.ms) > 1 else 0.0
+
+
+def row(label: str, scene: str, q: MapQuality, ms: float | None) -> str:
+    g = q.ghosts
+    cells = [
+        label, scene, f"{100 * q.sa:.2f}", f"{100 * q.da:.2f}", f"{100 * q.aa:.2f}", f"{100 * q.pr:.2f}",
+        f"{100 * q.rr:.2f}", f"{q.f1:.4f}", "-" if g is None else f"{100 * g:.3f}",
+        "-" if ms is None else f"{ms:.1f}",
+    ]  # fmt: skip
+    return "| " + " | ".join(cells) + " |"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", type=Path, default=REPO / "out" / "map", help="recordings and outputs")
+    ap.add_argument("--duration", type=float, default=30.0, help="s simulated per scenario when recording")
+    ap.add_argument("--scenarios", nargs="+", default=list(SCENARIOS))
+    ap.add_argument("--max-sweeps", type=int, default=None, help="only the first N sweeps of each")
+    ap.add_argument(
+        "--methods", nargs="+", default=["rugslam", "tracks", "residual", "perfect", "none"],
+        help="rugslam tracks residual perfect none",
+    )  # fmt: skip
+    args = ap.parse_args()
+    t0 = time.time()
+    cfg = Config()
+    voxel = cfg.slam.map_export_voxel_m
+    base = cfg.mapping
+    methods = {
+        "rugslam": ("rugslam (sim. detector)", base, "sim"),
+        "tracks": ("rugslam tracks only", base.model_copy(update={"residual": False}), "sim"),
+        "residual": ("rugslam residual only", base, None),
+        "perfect": ("rugslam, perfect detector", base, "perfect"),
+        "none": ("no removal", base.model_copy(update={"clean": False}), None),
+    }
+    rows: dict[str, list[str]] = {m: [] for m in args.methods}
+    totals: dict[str, MapQuality] = {}
+    for name in args.scenarios:
+        sim = recording(args.work, name, args.duration)
+        track_cache: dict[str, list[list]] = {}
+        for m in args.methods:
+            label, mcfg, source = methods[m]
+            tracks = None
+            if source is not None:
+                if source not in track_cache:
+                    track_cache[source] = sim_tracks(sim, cfg, exact=source == "perfect")
+                tracks = track_cache[source]
+            out = args.work / name / m
+            ms = run_rugslam(sim, out, mcfg, tracks, voxel, args.max_sweeps)
+            q = evaluate_map(sim, out)
+            totals[m] = totals[m] + q if m in totals else q
+            rows[m].append(row(label, name, q, ms))
+            print(rows[m][-1], flush=True)
+    print("\n| method | scenario | SA | DA | AA | PR | RR | F1 | ghosts (%) | ms/sweep |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for m in args.methods:
+        print("\n".join(rows[m]))
+        print(row(methods[m][0], "all", totals[m], None))
+    print(f"\n({time.time() - t0:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
