@@ -39,6 +39,7 @@ from rugslam.factors import imu as imu_factors
 from rugslam.geometry import interpolate_pose, one_per_voxel
 from rugslam.slam.deskew import DeskewError, SweepMotion, imu_motion, point_times
 from rugslam.slam.graph import LOOSE_TIE_INFORMATION, LioGraph, NavState
+from rugslam.slam.imu_bridge import ImuBridge
 from rugslam.slam.keyframes import Keyframe, KeyframePolicy, Keyframes
 from rugslam.slam.localmap import LocalMap
 from rugslam.slam.loop_closure import LoopClosure, LoopDetector
@@ -180,7 +181,7 @@ class Odometry:
         self._nav: NavState | None = None
         self._pim: gtsam.PreintegratedCombinedMeasurements | None = None
         self._pim_end_ns = 0
-        self._last_imu: ImuSamples | None = None  # the newest sample seen, bridging gaps
+        self._imu = ImuBridge(slam.imu_max_gap_s)
         self._T_prev = np.eye(4)  # estimate at the previous sweep
         self._T_prev_imu = np.eye(4)  # IMU prediction at the previous sweep
         self._v_prev = np.zeros(3)
@@ -208,7 +209,7 @@ class Odometry:
         xyz_all = np.asarray(sweep.xyz, dtype=np.float64)[valid]
         keep = one_per_voxel(xyz_all, self.source_settings.voxel_m)  # before deskewing: own times
         xyz, times = xyz_all[keep], times_all[keep]
-        imu = self._imu_window(frame.imu) if self.use_imu else ImuSamples.empty()
+        imu = self._imu.window(frame.imu) if self.use_imu else ImuSamples.empty()
         if self._nav is None:
             self._initialize(sweep.stamp_ns, imu)
             T_pred = self._nav.T_map_imu @ self.T_imu_lidar
@@ -283,30 +284,6 @@ class Odometry:
         times = np.asarray(sweep.time, dtype=np.float64)
         ok &= np.isfinite(times)
         return ok, times[ok]
-
-    def _imu_window(self, imu: ImuSamples) -> ImuSamples:
-        """This frame's finite samples, with the newest earlier sample in front, so a gap (or a
-        frame with no samples) is bridged by holding the last reading."""
-        ok = np.all(np.isfinite(imu.angular_velocity), axis=1) & np.all(
-            np.isfinite(imu.linear_acceleration), axis=1
-        )
-        parts = [imu.stamps_ns[ok]], [imu.angular_velocity[ok]], [imu.linear_acceleration[ok]]
-        if self._last_imu is not None:
-            last = self._last_imu
-            held = (last.stamps_ns, last.angular_velocity, last.linear_acceleration)
-            for part, value in zip(parts, held, strict=True):
-                part.insert(0, value)
-        stamps, gyro, acc = (np.concatenate(p) for p in parts)
-        stamps, first = np.unique(stamps, return_index=True)  # sorted, repeated stamps dropped
-        window = ImuSamples(stamps.astype(np.int64), gyro[first], acc[first], imu.frame_id)
-        if len(window):
-            gaps = np.diff(window.stamps_ns) / NS_PER_S
-            if len(gaps) and gaps.max() > self.slam.imu_max_gap_s:
-                log.warning("IMU gap of %.3f s: holding the last reading across it", gaps.max())
-            self._last_imu = ImuSamples(
-                window.stamps_ns[-1:], window.angular_velocity[-1:], window.linear_acceleration[-1:]
-            )
-        return window
 
     def _initialize(self, stamp_ns: int, imu: ImuSamples) -> None:
         """First state: at the origin, gravity-aligned from the first IMU samples (yaw 0)."""
