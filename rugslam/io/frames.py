@@ -39,6 +39,10 @@ ROLE_TYPES: dict[str, tuple[str, ...]] = {
 #: s, largest |per-point time| taken as real: no sweep lasts this long, so larger values (a
 #: corrupt 3e38) are damage, and would put the sweep's end beyond any int64 stamp.
 MAX_POINT_TIME_S = 10.0
+#: Largest IMU readings taken as real (rad/s, m/s^2): MEMS parts saturate near 35 rad/s and
+#: 16-200 g. Beyond these (or not finite) a sample is damage and would turn the motion into NaN.
+MAX_GYRO_RAD_S = 200.0
+MAX_ACCEL_M_S2 = 2000.0
 #: How messages name each role ("not an IMU message").
 _ROLE_NAMES = {"lidar": "a lidar", "imu": "an IMU", "camera": "a camera", "camera_info": "a camera_info"}
 #: Name fragments that make a topic the better pick when several share a role (earlier wins).
@@ -210,6 +214,14 @@ class _FrameAssembler:
     def add_imu(self, msg: Any) -> None:
         sample = imu_sample(msg)
         self.imu_frame = msg.header.frame_id
+        _, gyro, accel = sample
+        if not (np.all(np.abs(gyro) <= MAX_GYRO_RAD_S) and np.all(np.abs(accel) <= MAX_ACCEL_M_S2)):
+            self._warn_once(
+                "imu_values",
+                f"{self.source}: IMU readings that are NaN, infinite or beyond "
+                f"{MAX_GYRO_RAD_S:g} rad/s / {MAX_ACCEL_M_S2:g} m/s^2; dropping those samples",
+            )
+            return
         if sample[0] < self.last_imu_ns:
             self._warn_once("order", f"{self.source}: IMU stamps out of order; sorting them")
         self.last_imu_ns = max(self.last_imu_ns, sample[0])
