@@ -7,13 +7,57 @@ fix arrive as RugslamError and are printed as one line with exit status 2; Ctrl-
 from __future__ import annotations
 
 import argparse
+import logging
+import math
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 
 from rugslam import __version__
-from rugslam.errors import RugslamError
+from rugslam.errors import RugslamError, UsageError
 
 Handler = Callable[[argparse.Namespace], int | None]
+
+
+# ---------------------------------------------------------------------------------------
+# values checked before any work (one line, exit 2, instead of an error deep in the run)
+
+
+def _positive(option: str, value: float | None, at_most: float = math.inf, unit: str = "") -> None:
+    """``value`` (if given) must be finite, > 0 and <= ``at_most``."""
+    if value is not None and not (math.isfinite(value) and 0 < value <= at_most):
+        limit = f" and at most {at_most:g}{unit}" if math.isfinite(at_most) else ""
+        raise UsageError(f"{option} {value:g}: must be a finite number above 0{limit}")
+
+
+def _at_least(option: str, value: int | None, low: int) -> None:
+    if value is not None and value < low:
+        raise UsageError(f"{option} {value}: must be at least {low}")
+
+
+class _TqdmHandler(logging.Handler):
+    """Log records through tqdm.write, so a warning gets its own line above a progress bar."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            from tqdm import tqdm
+
+            tqdm.write(f"rugslam: {record.levelname.lower()}: {self.format(record)}", file=sys.stderr)
+        except Exception:  # a logging failure must not end the run
+            self.handleError(record)
+
+
+def _setup_logging() -> None:
+    root = logging.getLogger()
+    if not any(isinstance(h, _TqdmHandler) for h in root.handlers):
+        root.addHandler(_TqdmHandler())
+    root.setLevel(min(root.level or logging.WARNING, logging.WARNING))
+
+
+def _terminate_as_interrupt(signum, frame) -> None:  # noqa: ARG001 - signal handler signature
+    """SIGTERM outside a graceful block: unwind like Ctrl-C, so temporaries are removed."""
+    raise KeyboardInterrupt
 
 
 # ---------------------------------------------------------------------------------------
@@ -36,8 +80,10 @@ def _inspect(args: argparse.Namespace) -> int:
 
 def _sim(args: argparse.Namespace) -> int:
     from rugslam.sim.record import record
-    from rugslam.sim.scenario import load_scenario
+    from rugslam.sim.scenario import MAX_DURATION_S, load_scenario
 
+    _positive("--duration", args.duration, MAX_DURATION_S, " s")
+    _at_least("--seed", args.seed, 0)
     scenario = load_scenario(args.scenario)
     summary = record(
         scenario,
@@ -75,6 +121,8 @@ def _eval_traj(args: argparse.Namespace) -> int:
     from rugslam.eval.trajectory import evaluate
     from rugslam.io.poses import read_poses
 
+    _positive("--max-diff", args.max_diff, unit=" s")
+
     errors = evaluate(
         read_poses(args.estimate, args.format),
         read_poses(args.ground_truth, args.format),
@@ -111,10 +159,15 @@ def _predict_train(args: argparse.Namespace) -> int:
     import torch
 
     from rugslam.config import load_config
+    from rugslam.io.output_set import check_output_dir
     from rugslam.objects.prediction.data import load_windows
     from rugslam.objects.prediction.io import save_model
     from rugslam.objects.prediction.train import train
 
+    _check_window_args(args)
+    _positive("--max-minutes", args.max_minutes)
+    _at_least("--threads", args.threads, 1)
+    check_output_dir(args.output)  # before hours of training, not after
     torch.set_num_threads(max(1, args.threads))
     cfg = load_config(args.config).prediction
     windows = load_windows(args.data, args.past, args.future)
@@ -128,13 +181,20 @@ def _predict_train(args: argparse.Namespace) -> int:
 def _predict_eval(args: argparse.Namespace) -> int:
     from rugslam.config import load_config
     from rugslam.eval.prediction import evaluate
+    from rugslam.io.output_set import check_output_file
     from rugslam.objects.prediction.data import load_windows
     from rugslam.objects.prediction.io import load_model
     from rugslam.objects.prediction.predictor import Predictor
 
+    _check_window_args(args)
+    _at_least("--best-of", min(args.best_of), 1)
+    for option, path in (("--dump", args.dump), ("--json", args.json)):
+        if path:
+            check_output_file(path, option)  # before the evaluation, not after its table
     cfg = load_config(args.config).prediction
     predictor = Predictor.for_model(load_model(args.model), cfg)
     predictor.check_rate(args.hz)
+    predictor.check_past(args.past)
     windows = load_windows(args.data, args.past, args.future)
     report = evaluate(predictor, windows, tuple(args.best_of), cfg.lsf_degree)
     print(f"{len(report.windows)} windows, {int(report.from_kf.sum())} predicted by the Kalman filter alone")
@@ -144,6 +204,12 @@ def _predict_eval(args: argparse.Namespace) -> int:
     if args.json:
         report.write_json(args.json)
     return 0
+
+
+def _check_window_args(args: argparse.Namespace) -> None:
+    _at_least("--past", args.past, 2)
+    _at_least("--future", args.future, 1)
+    _positive("--hz", args.hz, unit=" Hz")
 
 
 def _add_window_args(p: argparse.ArgumentParser) -> None:
@@ -254,6 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _setup_logging()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     try:
         return int(args.func(args) or 0)
     except RugslamError as exc:
