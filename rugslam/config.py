@@ -12,21 +12,54 @@ Each stage owns one section (one model below). Add a parameter by adding a field
 
 from __future__ import annotations
 
+import types
+import typing
 from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from rugslam.errors import ConfigError
 
 CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
-class Section(BaseModel):
-    """Base of every config model: unknown keys are rejected, values are validated."""
+def _is_number_type(annotation: Any) -> bool:
+    """Whether a field's type is int or float (optionally None): where a YAML true is a mistake."""
+    if annotation in (int, float):
+        return True
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(annotation) if a is not type(None)]
+        return bool(args) and all(a in (int, float) for a in args)
+    return False
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+class Section(BaseModel):
+    """Base of every config model: unknown keys are rejected, values are validated.
+
+    Numbers must be finite (``1e400``, ``.inf`` and ``.nan`` are errors) and a boolean is not
+    a number (pydantic would read ``true`` as 1.0). Not pydantic's strict mode: that would
+    also refuse YAML ints for floats, ``1e-3`` (a string to YAML 1.1) and lists for tuples.
+    """
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_bool_for_numbers(cls, value: Any, info: ValidationInfo) -> Any:
+        field = cls.model_fields.get(info.field_name or "")
+        if isinstance(value, bool) and field is not None and _is_number_type(field.annotation):
+            raise ValueError("expected a number, not a boolean")
+        return value
 
 
 class IoConfig(Section):
@@ -170,6 +203,15 @@ class SlamConfig(Section):
         0.02, ge=0, description="m, the local map is rebuilt when the graph moves its keyframes this much"
     )
     map_export_voxel_m: float = Field(0.2, gt=0, description="m, voxel size of the exported map.pcd")
+
+    @model_validator(mode="after")
+    def _ranges_in_order(self) -> SlamConfig:
+        # min >= max would drop every point: the run would have nothing to register
+        if self.min_range_m >= self.max_range_m:
+            raise ValueError(
+                f"min_range_m ({self.min_range_m:g}) must be below max_range_m ({self.max_range_m:g})"
+            )
+        return self
 
 
 class ClassTrackingConfig(Section):
@@ -326,6 +368,21 @@ class Config(Section):
 # YAML <-> models
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's safe loader, but a key given twice in one mapping is an error (not "last wins")."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: set[Any] = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)  # type: ignore[no-untyped-call]
+            if isinstance(key, typing.Hashable) and key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r}", key_node.start_mark
+                )
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
 def default(model: type[BaseModel], name: str) -> Any:
     """The default of field ``name`` of a config model: for code whose own defaults must be the
     models' (the models are the single source of truth)."""
@@ -333,12 +390,19 @@ def default(model: type[BaseModel], name: str) -> Any:
 
 
 def load_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML mapping, turning I/O and syntax problems into a ConfigError."""
+    """Read a YAML mapping, turning I/O and syntax problems (and repeated keys) into a ConfigError."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=_UniqueKeyLoader)
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not a text (UTF-8) file") from exc
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+    except yaml.constructor.ConstructorError as exc:
+        line = f" at line {exc.problem_mark.line + 1}" if exc.problem_mark else ""
+        raise ConfigError(f"{path}: {exc.problem}{line}") from exc
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML ({exc.__class__.__name__})") from exc
     if data is None:
@@ -355,7 +419,10 @@ def validate(model: type[BaseModel], data: dict[str, Any], source: str = "config
     except ValidationError as exc:
         err = exc.errors()[0]
         where = ".".join(str(p) for p in err["loc"]) or "(top level)"
-        raise ConfigError(f"{source}: {where}: {err['msg']}") from exc
+        given = err.get("input")
+        shown = f" (got {given!r})" if isinstance(given, int | float | str) and len(repr(given)) < 40 else ""
+        msg = err["msg"].removeprefix("Value error, ")
+        raise ConfigError(f"{source}: {where}: {msg}{shown}") from exc
 
 
 def load_config(path: str | Path | None = None) -> Config:
