@@ -262,10 +262,15 @@ class BagReader:
         return TransformTree(self.static_transforms())
 
 
+_MAX_REASON = 160  # characters of a reader's own message kept in an error line
+
+
 def _reason(exc: BaseException) -> str:
     """One line describing ``exc`` (rosbags messages are sometimes tuples or multi-line)."""
     text = " ".join(str(a) for a in exc.args) if exc.args else type(exc).__name__
-    return " ".join(text.split()) or type(exc).__name__
+    text = " ".join(text.split()) or type(exc).__name__
+    # a damaged record can quote kilobytes of message definition: keep the line readable
+    return text if len(text) <= _MAX_REASON else text[: _MAX_REASON - 3] + "..."
 
 
 def open_bag(path: str | Path) -> BagReader:
