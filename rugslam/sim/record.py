@@ -110,6 +110,8 @@ def record(
             gt = staged / "ground_truth"
             (gt / "labels").mkdir(parents=True)
             counts = _record_into(sim, bag, gt, progress, stop)
+            if counts["sweeps"] == 0:  # stopped before the first sweep: keep the previous set
+                raise KeyboardInterrupt
             # scenario.yaml stays the scenario that was asked for: an interrupted run is a
             # prefix of the run it reproduces.
             gt.joinpath("classes.yaml").write_text(groundtruth.classes_yaml())

@@ -18,6 +18,7 @@ import numpy as np
 from rugslam.config import TrackingConfig
 from rugslam.geometry import wrap_angle
 from rugslam.io import kitti_tracking as kt
+from rugslam.io.output_set import check_output_dir
 from rugslam.objects.tracking.ab3dmot import Ab3dmot, Ab3dmotSettings
 from rugslam.objects.tracking.fusion import FusionTracker
 from rugslam.objects.tracking.projection import Projector, projected_box2d
@@ -178,6 +179,8 @@ def track_kitti(
     cfg = cfg or TrackingConfig()
     if method not in METHODS:
         raise kt.KittiFormatError(f"unknown tracking method {method!r} (choose from {', '.join(METHODS)})")
+    # before any tracking. Not an output set: runs of single sequences may share one folder.
+    check_output_dir(out_dir)
     found = kt.find_sequences(data_dir)
     seqs = list(seqs) if seqs else found
     missing = sorted(set(seqs) - set(found))
