@@ -51,7 +51,9 @@ class _TqdmHandler(logging.Handler):
 def _setup_logging() -> None:
     root = logging.getLogger()
     if not any(isinstance(h, _TqdmHandler) for h in root.handlers):
-        root.addHandler(_TqdmHandler())
+        handler = _TqdmHandler()
+        handler.setLevel(logging.WARNING)  # a library's debug chatter stays out of the terminal
+        root.addHandler(handler)
     root.setLevel(min(root.level or logging.WARNING, logging.WARNING))
 
 
