@@ -103,6 +103,7 @@ def _map(args: argparse.Namespace) -> int:
     from rugslam.config import load_config
     from rugslam.pipeline import run_map
 
+    _at_least("--max-frames", args.max_frames, 1)
     cfg = load_config(args.config)
     for name in ("lidar_topic", "imu_topic", "camera_topic"):
         if getattr(args, name) is not None:

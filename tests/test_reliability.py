@@ -102,6 +102,12 @@ def test_sim_duration_out_of_range(capsys, tmp_path, duration):
     assert not (tmp_path / "o").exists()  # nothing done
 
 
+def test_map_max_frames_below_one(capsys, sim_run, tmp_path):
+    assert_one_line_error(
+        capsys, "map", sim_run / "bag", "-o", tmp_path / "m", "--max-frames", "0", expect="--max-frames 0"
+    )
+
+
 def test_sim_negative_seed(capsys, tmp_path):
     assert_one_line_error(capsys, "sim", "demo", "-o", tmp_path / "o", "--seed", "-5", expect="--seed -5")
 
