@@ -135,7 +135,12 @@ class OutputSet:
     Leaving the block normally commits (or call :meth:`commit` earlier). Leaving it by an
     exception, KeyboardInterrupt included, removes the staging folder: OUT keeps its previous
     set untouched and the exception propagates. ``staged.path`` is the staging folder;
-    ``staged / name`` a path in it.
+    ``staged / name`` a path in it (write files or whole folders there; atomic writers such as
+    ``atomic_write_text`` work inside it as anywhere).
+
+    A SIGINT or SIGTERM that arrives during the commit waits until the set is whole, then
+    takes effect as usual (a stop request inside ``graceful_interrupt``, KeyboardInterrupt
+    outside it, raised from the ``with`` statement after the commit).
     """
 
     def __init__(self, out: str | Path, option: str = "-o") -> None:
@@ -186,8 +191,9 @@ class OutputSet:
         with _signals_deferred():
             os.replace(tmp_journal, staging / JOURNAL)  # from here on the commit is decided
             _roll_forward(staging, real)
-            release_temp_dir(staging)
-        self.committed = True
+            self.committed = True
+        # the old set's entries go with the staging folder; a kill here leaves only garbage
+        release_temp_dir(staging)
         return entries
 
     def discard(self) -> None:
@@ -255,6 +261,7 @@ def _roll_forward(staging: Path, out: Path) -> None:
             os.rename(staging / name, out / name)
     if (staging / MANIFEST).exists():
         os.replace(staging / MANIFEST, out / MANIFEST)
+    (staging / JOURNAL).unlink()  # done: what is left in staging is the old set, to be removed
 
 
 def _move_aside(path: Path, aside: Path) -> None:
