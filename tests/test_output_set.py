@@ -182,3 +182,23 @@ def test_check_output_file(tmp_path):
         check_output_file(tmp_path, "--dump")
     with pytest.raises(OutputError, match="which is a file"):
         check_output_file(tmp_path / "f" / "dump.npz", "--dump")
+
+
+def test_ctrl_c_during_the_commit_waits_until_the_set_is_whole(tmp_path, monkeypatch):
+    import signal
+
+    from rugslam.io import output_set
+
+    out = tmp_path / "run"
+    _write_set(out, "one", ("a.txt", "b.txt", "c.txt"))
+    roll_forward = output_set._roll_forward
+
+    def interrupted(staging, target):
+        os.kill(os.getpid(), signal.SIGINT)  # blocked: delivered once the set is in
+        roll_forward(staging, target)
+
+    monkeypatch.setattr(output_set, "_roll_forward", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        _write_set(out, "two", ("a.txt", "b.txt", "c.txt"))
+    assert set(_contents(out).values()) - {(out / MANIFEST).read_text()} == {"two"}
+    assert _temps(tmp_path) == []

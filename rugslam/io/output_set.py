@@ -188,12 +188,14 @@ class OutputSet:
         journal = {"entries": [*entries, MANIFEST], "replaces": sorted(set(old) - set(entries))}
         tmp_journal = staging / f".{JOURNAL}.part"
         tmp_journal.write_text(json.dumps(journal) + "\n")
-        with _signals_deferred():
-            os.replace(tmp_journal, staging / JOURNAL)  # from here on the commit is decided
-            _roll_forward(staging, real)
-            self.committed = True
-        # the old set's entries go with the staging folder; a kill here leaves only garbage
-        release_temp_dir(staging)
+        try:
+            with _signals_deferred():
+                os.replace(tmp_journal, staging / JOURNAL)  # from here on the commit is decided
+                _roll_forward(staging, real)
+                self.committed = True
+        finally:
+            if self.committed:  # the old set's entries go with it; a kill here leaves garbage only
+                release_temp_dir(staging)
         return entries
 
     def discard(self) -> None:
