@@ -190,6 +190,48 @@ class SlamConfig(Section):
     registration_min_inlier_fraction: float = Field(
         0.3, ge=0, le=1, description="fraction (0..1) of sweep points matched for a registration to count"
     )
+    # registration that cannot silently succeed (rugslam.slam.verification)
+    registration_max_threshold_m: float = Field(
+        3.0,
+        gt=0,
+        description="m, ceiling of the adaptive correspondence threshold: a wider one lets every point "
+        "match and registration settle in a wrong minimum (large motions are the recovery's job)",
+    )
+    registration_check_distance_m: float = Field(
+        0.5, gt=0, description="m, a registered point is aligned when a map point lies this close"
+    )
+    registration_min_aligned_fraction: float = Field(
+        0.3, ge=0, le=1, description="fraction (0..1) of sweep points aligned for a registration to pass"
+    )
+    registration_aligned_drop: float = Field(
+        0.75,
+        ge=0,
+        le=1,
+        description="unitless, a registration also needs this share of the recent sweeps' median aligned "
+        "fraction (sensors and scenes differ in what a good one scores)",
+    )
+    registration_max_imu_disagreement_rad: float = Field(
+        0.05, gt=0, description="rad, largest sweep-to-sweep rotation difference from the IMU's that passes"
+    )
+    registration_degenerate_ratio: float = Field(
+        1e-3,
+        gt=0,
+        lt=1,
+        description="unitless, a registration is degenerate when its weakest translation direction has "
+        "less than this share of the strongest one's information (corridors, open fields)",
+    )
+    recovery_yaw_step_rad: float = Field(
+        0.35, ge=0, description="rad, yaw step of the recovery's extra starting guesses (0 = none)"
+    )
+    recovery_max_yaw_rad: float = Field(
+        1.05, ge=0, description="rad, largest yaw turn the recovery tries either way"
+    )
+    max_speed_mps: float = Field(
+        20.0, gt=0, description="m/s, a faster trajectory is reported as implausible at the end of a run"
+    )
+    max_turn_rate_rad_s: float = Field(
+        4.0, gt=0, description="rad/s, a faster-turning trajectory is reported as implausible"
+    )
     initial_rp_sigma_rad: float = Field(0.05, gt=0, description="rad, prior std of the first roll and pitch")
     initial_velocity_sigma_mps: float = Field(0.5, gt=0, description="m/s, prior std of the first velocity")
     imu_max_gap_s: float = Field(

@@ -32,6 +32,9 @@ TIMING_COLUMNS = (
     "keyframe",
     "registered",
     "inlier_fraction",
+    "aligned_fraction",
+    "recovered",
+    "degenerate",
     *(f"{stage}_ms" for stage in STAGES),
     "total_ms",
 )
@@ -59,6 +62,7 @@ def timing_csv(sweeps: Sequence[SweepResult]) -> str:
         stages = ",".join(f"{t[stage]:.2f}" for stage in STAGES)
         rows.append(
             f"{s.index},{s.stamp_ns},{s.num_points},{s.num_source},{int(s.keyframe)},{int(s.registered)},"
-            f"{s.inlier_fraction:.3f},{stages},{sum(t.values()):.2f}"
+            f"{s.inlier_fraction:.3f},{s.aligned_fraction:.3f},{int(s.recovered)},{int(s.degenerate)},"
+            f"{stages},{sum(t.values()):.2f}"
         )
     return "\n".join(rows) + "\n"

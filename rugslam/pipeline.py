@@ -211,6 +211,14 @@ class MapRun:
         return sum(1 for s in self.sweeps[1:] if not s.registered)
 
     @property
+    def recovered_registrations(self) -> int:
+        return sum(1 for s in self.sweeps if s.recovered)
+
+    @property
+    def degenerate_registrations(self) -> int:
+        return sum(1 for s in self.sweeps if s.degenerate)
+
+    @property
     def sweeps_per_s(self) -> float:
         return len(self.sweeps) / self.wall_s if self.wall_s > 0 else 0.0
 
@@ -225,7 +233,8 @@ class MapRun:
                 f"{state} {len(self.sweeps)} sweeps in {self.wall_s:.1f} s "
                 f"({self.sweeps_per_s:.1f} sweeps/s)",
                 f"  trajectory {length:.1f} m, {self.keyframes} keyframes, "
-                f"{self.loop_closures} loop closures, {self.failed_registrations} failed registrations",
+                f"{self.loop_closures} loop closures, {self.failed_registrations} failed registrations "
+                f"({self.recovered_registrations} recovered, {self.degenerate_registrations} degenerate)",
                 f"  map {self.map_points} points",
                 f"  outputs in {self.output}: {' '.join(RUN_FILES)}",
             ]

@@ -49,8 +49,8 @@ from rugslam.slam.registration import (
     RegistrationError,
     RegistrationSettings,
     Target,
-    register,
 )
+from rugslam.slam.verification import CheckSettings, Outcome, Verifier
 from rugslam.types import NS_PER_S, Frame, ImuSamples, Sweep, Trajectory
 
 if TYPE_CHECKING:
@@ -82,6 +82,9 @@ class SweepResult:
     num_source: int  # points registered (after downsampling)
     inlier_fraction: float
     timing_ms: dict[str, float] = field(default_factory=dict)  # see STAGES
+    aligned_fraction: float = 0.0  # 0..1, the evidence registration was judged by (verification)
+    recovered: bool = False  # the prediction's registration failed; another starting guess passed
+    degenerate: bool = False  # a translation direction was barely constrained
 
 
 @dataclass
@@ -103,6 +106,7 @@ class SweepEstimate:
     T_imu: np.ndarray  # (4, 4) the pure IMU prediction
     velocity: np.ndarray  # (3,) m/s, map
     registration: Registration | None
+    outcome: Outcome | None  # the verification's evidence (None: nothing to register to)
     keyframe: bool
     solve: bool
     num_source: int
@@ -165,8 +169,13 @@ class Odometry:
             slam.keyframe_distance_m, slam.keyframe_angle_rad, slam.keyframe_max_interval_s
         )
         self.threshold = AdaptiveThreshold(
-            slam.initial_threshold_m, slam.min_motion_m, slam.max_range_m, floor_m=self.settings.voxel_m
+            slam.initial_threshold_m,
+            slam.min_motion_m,
+            slam.max_range_m,
+            floor_m=self.settings.voxel_m,
+            ceiling_m=slam.registration_max_threshold_m,
         )
+        self.verifier = Verifier(CheckSettings.from_config(slam))
         self.loops = LoopDetector(
             self.settings, slam.loop_radius_m, slam.loop_min_age_s, slam.loop_min_inlier_fraction
         )
@@ -223,7 +232,8 @@ class Odometry:
         source = motion.apply(xyz, times) if len(xyz) and self._deskews else xyz
         t1 = _timer()
 
-        reg = self._register(source, T_pred)
+        outcome = self._register(source, T_pred, imu_known=self.use_imu and len(imu) > 0)
+        reg = outcome.registration if outcome is not None else None
         T = reg.T_target_source if reg is not None else T_pred
         if reg is not None:
             self.threshold.update(T_pred, T)
@@ -236,7 +246,7 @@ class Odometry:
             self._queue_state(T, v_pred, reg)
         t3 = _timer()
         return SweepEstimate(
-            sweep, valid, times_all, motion, self._deskews, T, T_imu, v_pred, reg, keyframe, solve,
+            sweep, valid, times_all, motion, self._deskews, T, T_imu, v_pred, reg, outcome, keyframe, solve,
             len(source), clouds,
             {"deskew": t1 - t0, "registration": t2 - t1, "graph": t3 - t2, "map": 0.0},
         )  # fmt: skip
@@ -256,6 +266,7 @@ class Odometry:
         timing = dict(e.timing_ms)
         timing["graph"] += t3 - t2
         timing["map"] = t4 - t3
+        verified = e.outcome.verified if e.outcome is not None else None
         return SweepResult(
             index=len(self._sweeps) - 1,
             stamp_ns=e.sweep.stamp_ns,
@@ -266,6 +277,9 @@ class Odometry:
             num_source=e.num_source,
             inlier_fraction=e.registration.inlier_fraction if e.registration is not None else 0.0,
             timing_ms=timing,
+            aligned_fraction=verified.aligned_fraction if verified is not None else 0.0,
+            recovered=e.outcome is not None and e.outcome.recovered,
+            degenerate=verified is not None and e.registration is not None and verified.degenerate,
         )
 
     # -- steps -------------------------------------------------------------------------
@@ -335,22 +349,29 @@ class Odometry:
         delta = self._delta_prev if self._sweeps else np.eye(4)
         return SweepMotion.constant_velocity(delta, self._period_s)
 
-    def _register(self, source: np.ndarray, T_pred: np.ndarray) -> Registration | None:
-        """Registration of the deskewed sweep to the local map; None when it fails."""
+    def _register(self, source: np.ndarray, T_pred: np.ndarray, imu_known: bool) -> Outcome | None:
+        """Registration of the deskewed sweep to the local map, verified (and recovered from
+        other starting guesses when judged bad); None when there is nothing to register."""
         if self._target is None or len(source) < MIN_POINTS:
             return None
         try:
             prepared = Target(source, self.source_settings, downsample=False)  # already one per voxel
-            reg = register(prepared, self._target, T_pred, self.threshold.value_m)
         except RegistrationError as exc:
-            log.warning("registration failed (%s): keeping the IMU prediction", exc)
+            log.warning("registration failed (%s): keeping the prediction", exc)
             return None
-        # a registration that ran out of iterations still moved towards the optimum: only too
-        # few correspondences (a wrong place, a degenerate sweep) make it a failure
-        if reg.inlier_fraction < self.slam.registration_min_inlier_fraction:
-            log.warning("registration rejected (inliers %.2f): keeping the prediction", reg.inlier_fraction)
-            return None
-        return reg
+        # with an IMU, the predicted sweep-to-sweep rotation is the gyro's: registrations must agree
+        R_imu = (np.linalg.inv(self._T_prev) @ T_pred)[:3, :3] if imu_known else None
+        outcome = self.verifier.run(
+            prepared, source, self._target, T_pred, self._T_prev, self.threshold.value_m, R_imu
+        )
+        if not outcome.ok:
+            best = outcome.verified
+            aligned = f"{best.aligned_fraction:.2f}" if best is not None else "none"
+            log.warning(
+                "registration failed after %d attempts (aligned %s): keeping the prediction",
+                outcome.attempts, aligned,
+            )  # fmt: skip
+        return outcome
 
     def _queue_state(self, T: np.ndarray, v: np.ndarray, reg: Registration | None) -> None:
         """The keyframe's state and factors, queued in the graph for the next solve."""

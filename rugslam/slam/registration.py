@@ -206,14 +206,24 @@ class AdaptiveThreshold:
     ``tau = 3 sigma``, ``sigma^2`` the mean squared model deviation over the registrations whose
     deviation exceeded ``min_motion_m``; ``initial_m`` until there is one. A floor keeps the
     threshold at least one voxel: downsampled points are that far apart, so a smaller
-    threshold would reject correct correspondences.
+    threshold would reject correct correspondences. A ceiling keeps it bounded: the rule scales
+    rotation errors by the sensor's maximum range, so a few fast turns would grow it to tens of
+    metres, every point would match, and registration could settle anywhere.
     """
 
-    def __init__(self, initial_m: float, min_motion_m: float, max_range_m: float, floor_m: float = 0.0):
+    def __init__(
+        self,
+        initial_m: float,
+        min_motion_m: float,
+        max_range_m: float,
+        floor_m: float = 0.0,
+        ceiling_m: float = math.inf,
+    ):
         self.initial_m = initial_m
         self.min_motion_m = min_motion_m
         self.max_range_m = max_range_m
         self.floor_m = floor_m
+        self.ceiling_m = ceiling_m
         self._sum_sq = 0.0
         self._count = 0
 
@@ -228,5 +238,5 @@ class AdaptiveThreshold:
     def value_m(self) -> float:
         """m, the threshold for the next registration."""
         if self._count == 0:
-            return self.initial_m
-        return max(3.0 * math.sqrt(self._sum_sq / self._count), self.floor_m)
+            return min(self.initial_m, self.ceiling_m)
+        return min(max(3.0 * math.sqrt(self._sum_sq / self._count), self.floor_m), self.ceiling_m)

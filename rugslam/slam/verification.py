@@ -1,0 +1,221 @@
+"""Registration that cannot silently succeed: evidence that can fail, and recovery.
+
+A registration's own inlier count is no evidence: it counts correspondences within the
+threshold it was run with, and an adaptive threshold that has grown to tens of metres makes
+every point an inlier. Each registration is judged instead by:
+
+- the **aligned fraction**: the share of the sweep's points that lie within a fixed, tight
+  ``check_distance_m`` of a map point after registration. A wrong minimum leaves much of the
+  sweep in the air: on the real lidar-only set a right one scores 0.93-0.99, a wrong one 0.46;
+  in the simulated forest (leaves are noisy) right ones score 0.66-0.85. So the bar is relative:
+  ``aligned_drop`` times the median of the last passing sweeps, and at least
+  ``min_aligned_fraction``;
+- **agreement with the IMU**, when there is one: the registered rotation since the previous
+  sweep may differ from the IMU's by at most ``max_imu_disagreement_rad`` (the gyro is right
+  to a fraction of a degree over 0.1 s; lidar wrong minima are off by tens);
+- **degeneracy** (reported, not failed): the translation block of the registration's
+  information is ill-conditioned in a corridor or an open field; the factor's information
+  already says which direction is unconstrained, so the graph copes.
+
+When the first registration is judged bad, the sweep is registered again from other starting
+guesses (the prediction, no motion since the previous sweep, and each of those turned about
+the lidar's z axis by a few yaw steps, because fast turns are where predictions fail) and the
+guess whose result is aligned best is kept. If none passes, the sweep has failed: the pose
+stays the prediction and its points stay out of the map.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from rugslam.geometry import rotation_angle, transform_points
+from rugslam.slam.registration import Registration, RegistrationError, Target, register
+
+if TYPE_CHECKING:
+    from rugslam.config import SlamConfig
+
+
+@dataclass(frozen=True)
+class CheckSettings:
+    """How registrations are judged and recovered; units in the names."""
+
+    @staticmethod
+    def from_config(slam: SlamConfig) -> CheckSettings:
+        return CheckSettings(
+            check_distance_m=slam.registration_check_distance_m,
+            min_aligned_fraction=slam.registration_min_aligned_fraction,
+            aligned_drop=slam.registration_aligned_drop,
+            min_inlier_fraction=slam.registration_min_inlier_fraction,
+            max_imu_disagreement_rad=slam.registration_max_imu_disagreement_rad,
+            degenerate_ratio=slam.registration_degenerate_ratio,
+            recovery_yaw_step_rad=slam.recovery_yaw_step_rad,
+            recovery_max_yaw_rad=slam.recovery_max_yaw_rad,
+        )
+
+    check_distance_m: float
+    min_aligned_fraction: float
+    aligned_drop: float  # a sweep passes above this share of the recent median aligned fraction
+    min_inlier_fraction: float  # of the registration's own correspondences, at its threshold
+    max_imu_disagreement_rad: float
+    degenerate_ratio: float
+    recovery_yaw_step_rad: float
+    recovery_max_yaw_rad: float
+
+
+@dataclass(frozen=True)
+class Verified:
+    """A registration and the evidence on it."""
+
+    registration: Registration
+    aligned_fraction: float  # 0..1, see the module doc
+    imu_disagreement_rad: float  # nan without an IMU
+    degenerate: bool
+
+    def passes(self, settings: CheckSettings, bar: float) -> bool:
+        """True when aligned above ``bar`` (0..1) and agreeing with the IMU."""
+        if self.aligned_fraction < bar:
+            return False
+        if self.registration.inlier_fraction < settings.min_inlier_fraction:
+            return False
+        return not self.imu_disagreement_rad > settings.max_imu_disagreement_rad  # nan passes
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What verification made of one sweep: the kept registration (None: failed)."""
+
+    verified: Verified | None  # the best attempt, passing or not
+    ok: bool
+    recovered: bool  # the first attempt failed, another guess passed
+    attempts: int
+
+    @property
+    def registration(self) -> Registration | None:
+        return self.verified.registration if self.ok and self.verified is not None else None
+
+
+def aligned_fraction(points: np.ndarray, T: np.ndarray, target: Target, distance_m: float) -> float:
+    """Share (0..1) of ``points`` (source frame) within ``distance_m`` of a target point after ``T``."""
+    if len(points) == 0:
+        return 0.0
+    moved = np.ascontiguousarray(transform_points(T, points))
+    _, sq = target.tree.batch_nearest_neighbor_search(moved, target.settings.num_threads)
+    return float(np.mean(np.asarray(sq) <= distance_m**2))
+
+
+def is_degenerate(information: np.ndarray, ratio: float) -> bool:
+    """True when the translation block's smallest eigenvalue is below ``ratio`` times its largest."""
+    eig = np.linalg.eigvalsh(0.5 * (information[3:, 3:] + information[3:, 3:].T))
+    return bool(eig[0] < ratio * eig[-1])
+
+
+def yaw_turn(angle_rad: float) -> np.ndarray:
+    """4x4 rotation about z by ``angle_rad``."""
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    return T
+
+
+class Verifier:
+    """Registers a sweep to the local map, judges it, and recovers from other guesses."""
+
+    #: passing sweeps whose median sets the bar
+    HISTORY = 20
+
+    def __init__(self, settings: CheckSettings):
+        self.settings = settings
+        self._history: list[float] = []
+
+    @property
+    def bar(self) -> float:
+        """The aligned fraction (0..1) a registration needs now."""
+        s = self.settings
+        if not self._history:
+            return s.min_aligned_fraction
+        return max(s.min_aligned_fraction, s.aligned_drop * float(np.median(self._history)))
+
+    def _passes(self, v: Verified) -> bool:
+        return v.passes(self.settings, self.bar)
+
+    def _attempt(
+        self,
+        source: Target,
+        points: np.ndarray,
+        target: Target,
+        T_init: np.ndarray,
+        threshold_m: float,
+        T_prev: np.ndarray,
+        R_imu: np.ndarray | None,
+    ) -> Verified | None:
+        try:
+            reg = register(source, target, T_init, threshold_m)
+        except RegistrationError:
+            return None
+        s = self.settings
+        aligned = aligned_fraction(points, reg.T_target_source, target, s.check_distance_m)
+        disagreement = math.nan
+        if R_imu is not None:  # the sweep-to-sweep rotation, registered vs the IMU's
+            R_reg = T_prev[:3, :3].T @ reg.T_target_source[:3, :3]
+            disagreement = rotation_angle(R_imu.T @ R_reg)
+        return Verified(reg, aligned, disagreement, is_degenerate(reg.information, s.degenerate_ratio))
+
+    def run(
+        self,
+        source: Target,
+        points: np.ndarray,
+        target: Target,
+        T_pred: np.ndarray,
+        T_prev: np.ndarray,
+        threshold_m: float,
+        R_imu: np.ndarray | None = None,
+    ) -> Outcome:
+        """Register ``source`` (its raw ``points``) from ``T_pred``; recover if judged bad.
+
+        ``T_prev`` is the previous sweep's pose (the no-motion guess); ``R_imu`` the IMU's
+        rotation from the previous sweep to this one (None without IMU).
+        """
+        best = self._attempt(source, points, target, T_pred, threshold_m, T_prev, R_imu)
+        if best is not None and self._passes(best):
+            return self._done(Outcome(best, True, False, 1))
+        attempts = 1
+        for T_init in self._guesses(T_pred, T_prev):
+            attempts += 1
+            found = self._attempt(source, points, target, T_init, threshold_m, T_prev, R_imu)
+            if found is None:
+                continue
+            if best is None or self._better(found, best):
+                best = found
+            if self._passes(found) and found.aligned_fraction >= self._typical():
+                break  # as good as the recent sweeps: no need to try the rest
+        ok = best is not None and self._passes(best)
+        return self._done(Outcome(best, ok, ok, attempts))
+
+    def _typical(self) -> float:
+        return float(np.median(self._history)) if self._history else 1.0
+
+    def _done(self, outcome: Outcome) -> Outcome:
+        if outcome.ok:
+            self._history = [*self._history[-(self.HISTORY - 1) :], outcome.verified.aligned_fraction]
+        return outcome
+
+    def _better(self, a: Verified, b: Verified) -> bool:
+        """Passing the checks first, then the aligned fraction."""
+        passes_a, passes_b = self._passes(a), self._passes(b)
+        if passes_a != passes_b:
+            return passes_a
+        return a.aligned_fraction > b.aligned_fraction
+
+    def _guesses(self, T_pred: np.ndarray, T_prev: np.ndarray) -> list[np.ndarray]:
+        """Other starting poses, nearest the prediction first: no motion, then both turned."""
+        s = self.settings
+        steps = int(s.recovery_max_yaw_rad // s.recovery_yaw_step_rad) if s.recovery_yaw_step_rad > 0 else 0
+        yaws = [sign * k * s.recovery_yaw_step_rad for k in range(1, steps + 1) for sign in (1, -1)]
+        guesses = [T_prev]
+        for yaw in yaws:
+            guesses += [T_pred @ yaw_turn(yaw), T_prev @ yaw_turn(yaw)]
+        return guesses
