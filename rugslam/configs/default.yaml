@@ -252,6 +252,26 @@ slam:
   keyframe_max_interval_s: 2.0
   # fraction (0..1) of sweep points matched for a registration to count
   registration_min_inlier_fraction: 0.3
+  # m, ceiling of the adaptive correspondence threshold: a wider one lets every point match and registration settle in a wrong minimum (large motions are the recovery's job)
+  registration_max_threshold_m: 3.0
+  # m, a registered point is aligned when a map point lies this close
+  registration_check_distance_m: 0.5
+  # fraction (0..1) of sweep points aligned for a registration to pass
+  registration_min_aligned_fraction: 0.3
+  # unitless, a registration also needs this share of the recent sweeps' median aligned fraction (sensors and scenes differ in what a good one scores)
+  registration_aligned_drop: 0.75
+  # rad, largest sweep-to-sweep rotation difference from the IMU's that passes
+  registration_max_imu_disagreement_rad: 0.05
+  # unitless, a registration is degenerate when its weakest translation direction has less than this share of the strongest one's information (corridors, open fields)
+  registration_degenerate_ratio: 0.001
+  # rad, yaw step of the recovery's extra starting guesses (0 = none)
+  recovery_yaw_step_rad: 0.35
+  # rad, largest yaw turn the recovery tries either way
+  recovery_max_yaw_rad: 1.05
+  # m/s, a faster trajectory is reported as implausible at the end of a run
+  max_speed_mps: 20.0
+  # rad/s, a faster-turning trajectory is reported as implausible
+  max_turn_rate_rad_s: 4.0
   # rad, prior std of the first roll and pitch
   initial_rp_sigma_rad: 0.05
   # m/s, prior std of the first velocity
