@@ -165,6 +165,19 @@ def test_binary_config_and_scenario(capsys, tmp_path):
     assert_one_line_error(capsys, "sim", binary, "-o", tmp_path / "o", expect="not a text")
 
 
+@pytest.mark.parametrize(
+    ("text", "expect"),
+    [
+        ("terrain:\n  size_m: 3000\n  mesh_resolution_m: 0.1\n", "terrain mesh cells"),
+        ("duration_s: 3000\nsensors:\n  imu:\n    rate_hz: 2000\n", "IMU samples"),
+        ("sensors:\n  lidar:\n    beams: 100000\n", "lidar points per sweep"),
+    ],
+)
+def test_scenario_work_is_bounded(capsys, tmp_path, text, expect):
+    (tmp_path / "big.yaml").write_text("name: big\n" + text)
+    assert_one_line_error(capsys, "sim", tmp_path / "big.yaml", "-o", tmp_path / "o", expect=expect)
+
+
 def test_scenario_file_errors_are_one_line(capsys, tmp_path, scenario_file):
     bad = tmp_path / "bad.yaml"
     bad.write_text(scenario_file.read_text().replace("duration_s: 30.0", "duration_s: -1"))

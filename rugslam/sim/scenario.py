@@ -11,7 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from rugslam.config import CONFIG_DIR, Section, load_yaml, to_yaml, validate
 from rugslam.errors import ConfigError
@@ -22,8 +22,23 @@ SENSOR_DIR = CONFIG_DIR / "sensors"
 Range = tuple[float, float]
 
 #: s, the longest simulated run: trajectories (IMU poses at 200 Hz) are precomputed for the whole
-#: duration, about 0.5 GB an hour, so the bound keeps `--duration 1e12` from exhausting memory.
+#: duration, 0.8 GB for an hour (measured), so the bound keeps `--duration 1e12` from exhausting
+#: memory.
 MAX_DURATION_S = 3600.0
+
+#: Largest sizes one run may ask for: each value alone is bounded by a model field, but their
+#: products (cells of a 5 km terrain at 1 cm, points of a 10^6-beam lidar) are what take memory.
+#: The shipped scenarios use less than a tenth of each (sim00: 9 % of the terrain cells).
+WORK_LIMITS = {
+    "terrain mesh cells": 4e6,
+    "vegetation objects": 5e5,
+    "lidar points per sweep": 4e6,
+    "camera pixels": 1e7,
+    "IMU samples": 2e6,  # about 1 kB each while recording
+    "trajectory spline knots": 1e6,
+    "actors": 1000,
+    "route waypoints per actor": 1e6,
+}
 
 
 # ---------------------------------------------------------------------------------------
@@ -202,6 +217,41 @@ class Scenario(Section):
     actors: ActorsSpec = Field(default_factory=ActorsSpec, description="moving objects")
     robot: RobotSpec = Field(default_factory=RobotSpec, description="the robot's motion")
     sensors: SensorRig = Field(default_factory=SensorRig, description="sensor rig (or the name of one)")
+
+    @model_validator(mode="after")
+    def _work_is_bounded(self) -> Scenario:
+        for what, (amount, source) in self.work().items():
+            if amount > WORK_LIMITS[what]:
+                limit = WORK_LIMITS[what]
+                raise ValueError(
+                    f"{source} ask for {amount:.3g} {what}, more than the {limit:.3g} a run may use"
+                )
+        return self
+
+    def work(self) -> dict[str, tuple[float, str]]:
+        """What the run will hold in memory, by kind: (amount, the fields that set it)."""
+        t, v, lidar, camera = self.terrain, self.vegetation, self.sensors.lidar, self.sensors.camera
+        area_ha = t.size_m**2 / 1e4
+        density = v.trees_per_ha + v.bushes_per_ha + v.sparse_per_ha + v.rocks_per_ha + t.bumps_per_ha
+        return {
+            "terrain mesh cells": (
+                (t.size_m / t.mesh_resolution_m) ** 2,
+                "terrain.size_m / mesh_resolution_m",
+            ),
+            "vegetation objects": (density * area_ha, "vegetation densities (per ha) over terrain.size_m"),
+            "lidar points per sweep": (lidar.beams * lidar.columns, "sensors.lidar.beams x columns"),
+            "camera pixels": (camera.width * camera.height, "sensors.camera.width x height"),
+            "IMU samples": (self.sensors.imu.rate_hz * self.duration_s, "sensors.imu.rate_hz x duration_s"),
+            "trajectory spline knots": (
+                self.duration_s / self.robot.knot_interval_s,
+                "duration_s / robot.knot_interval_s",
+            ),
+            "actors": (self.actors.persons + self.actors.trolleys, "actors.persons + trolleys"),
+            "route waypoints per actor": (
+                self.actors.route_length_m / self.actors.waypoint_spacing_m,
+                "actors.route_length_m / waypoint_spacing_m",
+            ),
+        }
 
 
 def scenario_names() -> list[str]:
