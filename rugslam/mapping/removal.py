@@ -242,7 +242,9 @@ class StaticMapper:
     def _by_residual(self, p: _Pending, slots: np.ndarray) -> tuple[np.ndarray, int]:
         """Per voxel of the sweep: unexplained by the static map and seen free by other sweeps."""
         c = self.cfg
-        explained = self.map.counts_at(slots) > 0
+        # explained: a voxel established by several sweeps (one or two may be an object's
+        # passing, and would otherwise explain the same object's next sweeps)
+        explained = self.map.hits_at(slots) >= c.established_sweeps
         cand = np.flatnonzero(~explained)
         if len(cand):
             s = self.surface.scores(p.centroids[cand], c.residual_sigma_m, c.surface_min_samples)
@@ -274,7 +276,8 @@ class StaticMapper:
             sums = p.sums - np.stack([np.bincount(v, p.points[out, a], len(g)) for a in range(3)], 1)
             sums[counts == 0] = 0.0  # exact zeros where every point went
             inten_s = None if inten is None else raw_i - np.bincount(v, inten[out], len(g))
-        new = (self.map.counts_at(slots) == 0) & (counts > 0)
-        self.map.add_groups(g.keys, sums, counts, inten_s, p.index, slots=slots, raw=raw)
-        # the surface learns each new static voxel once, from its first centroid
-        self.surface.add(sums[new] / counts[new, None])
+        before = self.map.hits_at(slots)
+        slots = self.map.add_groups(g.keys, sums, counts, inten_s, p.index, slots=slots, raw=raw)
+        # the surface learns each static voxel once, when it becomes established
+        now = (before < self.cfg.established_sweeps) & (before + (counts > 0) >= self.cfg.established_sweeps)
+        self.surface.add(self.map._sums[slots[now]] / self.map._counts[slots[now], None])

@@ -109,6 +109,7 @@ class StaticMap:
         self._counts = np.zeros(0, np.int64)  # points, per slot (0: no kept point)
         self._intensity = np.zeros(0)  # per slot, sum of intensities
         self._last_seen = np.zeros(0, np.int64)  # per slot, the last sweep index that added to it
+        self._hits = np.zeros(0, np.int64)  # per slot, add calls (sweeps) that brought kept points
         self._raw_sums = np.zeros((0, 3))  # the raw layer (keep_raw only)
         self._raw_counts = np.zeros(0, np.int64)
         self._raw_intensity = np.zeros(0)
@@ -122,6 +123,7 @@ class StaticMap:
         """Bytes held by the map's arrays (table and values): grows with the voxels, not the sweeps."""
         arrays = (
             self.index._keys, self.index._slots, self._sums, self._counts, self._intensity, self._last_seen,
+            self._hits,
             self._raw_sums, self._raw_counts, self._raw_intensity,
         )  # fmt: skip
         return int(sum(a.nbytes for a in arrays))
@@ -164,6 +166,8 @@ class StaticMap:
         n = self.index.slot_capacity
         self._sums, self._counts = _grown(self._sums, n), _grown(self._counts, n)
         self._intensity, self._last_seen = _grown(self._intensity, n), _grown(self._last_seen, n)
+        self._hits = _grown(self._hits, n)
+        self._hits[slots[counts > 0]] += 1
         self._sums[slots] += sums  # slots are distinct: plain fancy-index updates are exact
         self._counts[slots] += counts
         if intensity_sums is not None:
@@ -184,6 +188,12 @@ class StaticMap:
             return np.zeros(len(slots), np.int64)
         return np.where(slots >= 0, self._counts[np.maximum(slots, 0)], 0)
 
+    def hits_at(self, slots: np.ndarray) -> np.ndarray:
+        """Sweeps (add calls) that brought kept points to each slot (0 for -1)."""
+        if len(self._hits) == 0:
+            return np.zeros(len(slots), np.int64)
+        return np.where(slots >= 0, self._hits[np.maximum(slots, 0)], 0)
+
     def counts_of(self, keys: np.ndarray) -> np.ndarray:
         """Kept points accumulated in each voxel key (0 where the map has none)."""
         return self.counts_at(self.slots_of(keys))
@@ -194,7 +204,7 @@ class StaticMap:
         slots = self.slots_of(keys)
         had = self.counts_at(slots) > 0
         s = slots[slots >= 0]
-        self._sums[s], self._counts[s], self._intensity[s] = 0.0, 0, 0.0
+        self._sums[s], self._counts[s], self._intensity[s], self._hits[s] = 0.0, 0, 0.0, 0
         if not self.keep_raw:
             self.index.delete(keys)  # the slots return to the free list
         return int(had.sum())

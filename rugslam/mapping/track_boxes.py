@@ -34,7 +34,7 @@ class BoxSettings:
     """How far boxes reach in time and space (see the module doc); all from MappingConfig."""
 
     box_margin_m: float = 0.3
-    floor_margin_m: float = 0.1
+    floor_margin_m: float = 0.3
     position_std_k: float = 2.0
     backward_horizon_s: float = 0.5
     forward_horizon_s: float = 1.0

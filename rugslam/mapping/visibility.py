@@ -6,10 +6,11 @@ dynamic; a point no other ray reached (a tree first coming into view, a wall beh
 occluder) has no such evidence and stays static, so new static structure is never removed.
 
 Each sweep keeps one spherical range image about its sensor origin (azimuth x elevation
-bins of ``resolution_deg``), holding the nearest range per pixel (0 = no return: unknown,
-never free). The image is then min-filtered over 3x3 pixels, so a place counts as seen free
-only when the rays around it all went further: at grazing incidence the ground between two
-beams must not look free, nor a thin trunk that one sweep's beams happened to miss.
+bins of ``resolution_deg``), holding the nearest range per pixel. The image is min-filtered
+over the 3x3 pixels around (those with returns), so a place counts as seen free only when
+the rays around it all went further: at grazing incidence the ground between two beams must
+not look free, nor a thin trunk that one sweep's beams happened to miss. Where no ray around
+returned (sky, beyond range) nothing is known, and nothing is free.
 """
 
 from __future__ import annotations
@@ -32,10 +33,11 @@ class RangeImage:
         pix, rng = self._project(np.asarray(points_map, float))
         flat = np.full(self.rows * self.cols, np.inf, np.float32)
         np.minimum.at(flat, pix, rng.astype(np.float32))
-        image = flat.reshape(self.rows, self.cols)
-        image[np.isinf(image)] = 0.0  # no return: unknown
-        # 3x3 minimum, wrapping around in azimuth; an unknown neighbour keeps a pixel unknown
-        self.image = minimum_filter(image, size=3, mode=("nearest", "wrap"))
+        # 3x3 minimum over the pixels with returns, wrapping around in azimuth; a pixel with no
+        # return among its neighbours stays unknown (0: never free)
+        image = minimum_filter(flat.reshape(self.rows, self.cols), size=3, mode=("nearest", "wrap"))
+        image[np.isinf(image)] = 0.0
+        self.image = image
 
     def _project(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         d = (q - self.origin) @ self.R_lidar_map.T
