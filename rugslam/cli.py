@@ -139,6 +139,18 @@ def _eval_traj(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval_map(args: argparse.Namespace) -> int:
+    from rugslam.eval.map_quality import evaluate_map
+    from rugslam.io.files import atomic_write_text
+
+    _positive("--voxel", args.voxel, unit=" m")
+    quality = evaluate_map(args.sim_dir, args.out_dir, args.voxel)
+    print(quality.format())
+    if args.json:
+        atomic_write_text(args.json, quality.to_json() + "\n")
+    return 0
+
+
 def _track_kitti(args: argparse.Namespace) -> int:
     from rugslam.config import load_config
     from rugslam.objects.tracking.kitti import track_kitti
@@ -317,6 +329,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--align", choices=["se3", "sim3", "none"], default="se3", help="alignment (default: se3)")
     p.add_argument("--delta", type=float, default=1, help="RPE step (default: 1)")
     p.add_argument("--delta-unit", choices=["frames", "m"], default="frames", help="RPE step unit")
+    p = _add(eval_sub, "map", _eval_map, "clean-map scores: SA/DA/AA, PR/RR/F1 (0.2 m voxels), ghosts")
+    p.add_argument("sim_dir", help="a `rugslam sim` output (bag/ and ground_truth/)")
+    p.add_argument("out_dir", help="a `rugslam map` output of its bag (labels/, static_map.pcd, poses_tum.txt)")
+    p.add_argument("--voxel", type=float, default=0.2, help="m, voxel of the ERASOR protocol (default 0.2)")
+    p.add_argument("--json", help="write the counts and scores as JSON")
     return parser
 
 

@@ -395,6 +395,57 @@ class TrackingConfig(Section):
         return entry if entry is not None else ClassTrackingConfig()
 
 
+class MappingConfig(Section):
+    """Clean static map: removal by tracks and by residual + free space, the delay buffer."""
+
+    clean: bool = Field(True, description="remove dynamic points from static_map.pcd (bool; false = raw only)")
+    delay_sweeps: int = Field(
+        5, ge=0, description="sweeps held before commit, so late-confirmed tracks still clean them (count)"
+    )
+    box_margin_m: float = Field(0.3, ge=0, description="m, a track's box grown by this sideways and on top")
+    floor_margin_m: float = Field(
+        0.3, ge=0, description="m, and by this below (the box height is noisy; feet and wheels touch the ground)"
+    )
+    position_std_k: float = Field(
+        2.0, ge=0, description="boxes also grown by this many track position stds, where given (unitless)"
+    )
+    backward_horizon_s: float = Field(
+        0.5, ge=0, description="s, a new track's box extrapolated back over its tentative frames"
+    )
+    forward_horizon_s: float = Field(
+        1.0, ge=0, description="s, after its last report a track's predicted box keeps removing"
+    )
+    extrapolation_growth_mps: float = Field(
+        0.5, ge=0, description="m/s, box growth per second of extrapolation (prediction error)"
+    )
+    remove_stationary: bool = Field(
+        True, description="remove tracks that never moved too, e.g. a parked trolley (bool)"
+    )
+    stationary_travel_m: float = Field(
+        0.5, ge=0, description="m, a track that never left this radius counts as stationary"
+    )
+    delete_on_birth: bool = Field(
+        True, description="on a track's first report, delete committed map voxels inside its box (bool)"
+    )
+    residual: bool = Field(True, description="also remove by residual + free space, for what tracks miss (bool)")
+    established_sweeps: int = Field(
+        3, ge=1, description="sweeps a map voxel needs before it explains new points (count)"
+    )
+    surface_cell_m: float = Field(0.5, gt=0, description="m, cell of the static surface's local planes")
+    surface_min_samples: int = Field(4, ge=3, description="map voxels a cell needs to have a plane (count)")
+    residual_sigma_m: float = Field(0.05, gt=0, description="m, range noise std added to the plane's spread")
+    residual_threshold: float = Field(
+        3.0, gt=0, description="s = r_plane / sqrt(||P||) above this makes a point a candidate (unitless)"
+    )
+    free_history_sweeps: int = Field(
+        10, ge=0, description="past sweeps whose rays test a candidate for free space (count)"
+    )
+    range_image_resolution_deg: float = Field(1.0, gt=0, description="deg, pixel of the range images")
+    free_margin_m: float = Field(0.3, ge=0, description="m, a ray must pass a point by this to see it free")
+    free_margin_per_m: float = Field(0.01, ge=0, description="m per m of range, added to free_margin_m")
+    min_free_sweeps: int = Field(2, ge=1, description="sweeps that must see a candidate free to remove it (count)")
+
+
 class Config(Section):
     """Everything `rugslam map` and the library stages read."""
 
@@ -403,6 +454,9 @@ class Config(Section):
     slam: SlamConfig = Field(default_factory=SlamConfig, description="LIO backbone: IMU, registration, graph")
     prediction: PredictionConfig = Field(
         default_factory=PredictionConfig, description="trajectory prediction (MANTRA + Kalman filter)"
+    )
+    mapping: MappingConfig = Field(
+        default_factory=MappingConfig, description="clean static map: dynamic-point removal, delay buffer"
     )
 
 
@@ -460,11 +514,11 @@ def validate(model: type[BaseModel], data: dict[str, Any], source: str = "config
         return model.model_validate(data)
     except ValidationError as exc:
         err = exc.errors()[0]
-        where = "".join(f"{p}: " if i == len(err["loc"]) - 1 else f"{p}." for i, p in enumerate(err["loc"]))
+        where = ".".join(str(p) for p in err["loc"]) or "(top level)"
         given = err.get("input")
         shown = f" (got {given!r})" if isinstance(given, int | float | str) and len(repr(given)) < 40 else ""
-        msg = err["msg"].removeprefix("Value error, ")  # a model check's message names its fields
-        raise ConfigError(f"{source}: {where}{msg}{shown}") from exc
+        msg = err["msg"].removeprefix("Value error, ")
+        raise ConfigError(f"{source}: {where}: {msg}{shown}") from exc
 
 
 def load_config(path: str | Path | None = None) -> Config:

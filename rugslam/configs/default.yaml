@@ -340,3 +340,49 @@ prediction:
   mirror_augment: true
   # min, wall-clock budget of both training stages
   max_train_minutes: 10.0
+# clean static map: dynamic-point removal, delay buffer
+mapping:
+  # remove dynamic points from static_map.pcd (bool; false = raw only)
+  clean: true
+  # sweeps held before commit, so late-confirmed tracks still clean them (count)
+  delay_sweeps: 5
+  # m, a track's box grown by this sideways and on top
+  box_margin_m: 0.3
+  # m, and by this below (the box height is noisy; feet and wheels touch the ground)
+  floor_margin_m: 0.3
+  # boxes also grown by this many track position stds, where given (unitless)
+  position_std_k: 2.0
+  # s, a new track's box extrapolated back over its tentative frames
+  backward_horizon_s: 0.5
+  # s, after its last report a track's predicted box keeps removing
+  forward_horizon_s: 1.0
+  # m/s, box growth per second of extrapolation (prediction error)
+  extrapolation_growth_mps: 0.5
+  # remove tracks that never moved too, e.g. a parked trolley (bool)
+  remove_stationary: true
+  # m, a track that never left this radius counts as stationary
+  stationary_travel_m: 0.5
+  # on a track's first report, delete committed map voxels inside its box (bool)
+  delete_on_birth: true
+  # also remove by residual + free space, for what tracks miss (bool)
+  residual: true
+  # sweeps a map voxel needs before it explains new points (count)
+  established_sweeps: 3
+  # m, cell of the static surface's local planes
+  surface_cell_m: 0.5
+  # map voxels a cell needs to have a plane (count)
+  surface_min_samples: 4
+  # m, range noise std added to the plane's spread
+  residual_sigma_m: 0.05
+  # s = r_plane / sqrt(||P||) above this makes a point a candidate (unitless)
+  residual_threshold: 3.0
+  # past sweeps whose rays test a candidate for free space (count)
+  free_history_sweeps: 10
+  # deg, pixel of the range images
+  range_image_resolution_deg: 1.0
+  # m, a ray must pass a point by this to see it free
+  free_margin_m: 0.3
+  # m per m of range, added to free_margin_m
+  free_margin_per_m: 0.01
+  # sweeps that must see a candidate free to remove it (count)
+  min_free_sweeps: 2
