@@ -514,11 +514,11 @@ def validate(model: type[BaseModel], data: dict[str, Any], source: str = "config
         return model.model_validate(data)
     except ValidationError as exc:
         err = exc.errors()[0]
-        where = ".".join(str(p) for p in err["loc"]) or "(top level)"
+        where = "".join(f"{p}: " if i == len(err["loc"]) - 1 else f"{p}." for i, p in enumerate(err["loc"]))
         given = err.get("input")
         shown = f" (got {given!r})" if isinstance(given, int | float | str) and len(repr(given)) < 40 else ""
-        msg = err["msg"].removeprefix("Value error, ")
-        raise ConfigError(f"{source}: {where}: {msg}{shown}") from exc
+        msg = err["msg"].removeprefix("Value error, ")  # a model check's message names its fields
+        raise ConfigError(f"{source}: {where}{msg}{shown}") from exc
 
 
 def load_config(path: str | Path | None = None) -> Config:
