@@ -17,8 +17,8 @@ OUT itself is never replaced, so files in OUT that are not the run's (a ``map/``
 user put beside a simulated ``bag/``, or the bag a map is made from) are never touched. A
 whole-folder swap would delete them, which is why this is per entry.
 
-While the journal is being carried out (a few renames), SIGINT and SIGTERM are blocked, so a
-second Ctrl-C waits until the set is whole. Only SIGKILL or power loss can stop it midway;
+While the journal is being carried out (a few renames), SIGINT and SIGTERM are held back, so
+a second Ctrl-C waits until the set is whole. Only SIGKILL or power loss can stop it midway;
 then the next run that opens an output set on OUT (or :func:`recover`) finds the journal
 beside OUT, sees its owner is dead and finishes the commit (roll forward). A staging folder
 without a journal is an unfinished run and is removed. Readers that want certainty check
@@ -273,13 +273,26 @@ def _move_aside(path: Path, aside: Path) -> None:
 
 @contextmanager
 def _signals_deferred() -> Iterator[None]:
-    """SIGINT and SIGTERM wait (are blocked) inside the block; delivered when it ends."""
-    blockable = hasattr(signal, "pthread_sigmask") and threading.current_thread() is threading.main_thread()
-    if not blockable:
+    """SIGINT and SIGTERM that arrive inside the block take effect when it ends.
+
+    The Python handlers are swapped for ones that only note the signal, then restored and the
+    noted signals raised again. (Blocking them with pthread_sigmask would not do: a signal sent
+    to the process goes to any thread that does not block it, and Python then runs the handler
+    in the main thread all the same.)
+    """
+    if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    pending: list[int] = []
+
+    def note(signum: int, frame: object) -> None:  # noqa: ARG001 - signal handler signature
+        pending.append(signum)
+
+    previous = {sig: signal.signal(sig, note) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+        for sig in pending:
+            signal.raise_signal(sig)
