@@ -108,6 +108,11 @@ def test_map_max_frames_below_one(capsys, sim_run, tmp_path):
     )
 
 
+def test_wrong_topic_role_reads_well(capsys, sim_run, tmp_path):
+    argv = ["map", sim_run / "bag", "-o", tmp_path / "m", "--imu-topic", LIDAR_TOPIC]
+    assert_one_line_error(capsys, *argv, expect="not an IMU message")
+
+
 def test_sim_negative_seed(capsys, tmp_path):
     assert_one_line_error(capsys, "sim", "demo", "-o", tmp_path / "o", "--seed", "-5", expect="--seed -5")
 
