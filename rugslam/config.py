@@ -201,7 +201,7 @@ class SlamConfig(Section):
         0.5, gt=0, description="m, a registered point is aligned when a map point lies this close"
     )
     registration_min_aligned_fraction: float = Field(
-        0.3, ge=0, le=1, description="fraction (0..1) of sweep points aligned for a registration to pass"
+        0.5, ge=0, le=1, description="fraction (0..1) of sweep points aligned for a registration to pass"
     )
     registration_aligned_drop: float = Field(
         0.75,
@@ -241,6 +241,12 @@ class SlamConfig(Section):
         False, description="refuse a bag without IMU instead of running lidar-only (bool)"
     )
     deskew: bool = Field(True, description="motion-compensate each sweep with the IMU (bool; off to compare)")
+    point_timing: Literal["auto", "column", "none"] = Field(
+        "auto",
+        description="times of sweeps without a per-point time field: from the column angle (right for "
+        "a spinning lidar only), none (not deskewed), or auto (column when the sweep covers the full "
+        "circle, else none)",
+    )
     map_rebuild_m: float = Field(
         0.02, ge=0, description="m, the local map is rebuilt when the graph moves its keyframes this much"
     )

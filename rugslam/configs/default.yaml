@@ -257,7 +257,7 @@ slam:
   # m, a registered point is aligned when a map point lies this close
   registration_check_distance_m: 0.5
   # fraction (0..1) of sweep points aligned for a registration to pass
-  registration_min_aligned_fraction: 0.3
+  registration_min_aligned_fraction: 0.5
   # unitless, a registration also needs this share of the recent sweeps' median aligned fraction (sensors and scenes differ in what a good one scores)
   registration_aligned_drop: 0.75
   # rad, largest sweep-to-sweep rotation difference from the IMU's that passes
@@ -282,6 +282,8 @@ slam:
   require_imu: false
   # motion-compensate each sweep with the IMU (bool; off to compare)
   deskew: true
+  # times of sweeps without a per-point time field: from the column angle (right for a spinning lidar only), none (not deskewed), or auto (column when the sweep covers the full circle, else none)
+  point_timing: auto
   # m, the local map is rebuilt when the graph moves its keyframes this much
   map_rebuild_m: 0.02
   # m, voxel size of the exported map.pcd

@@ -108,6 +108,37 @@ def column_times(xyz: np.ndarray, period_s: float, clockwise: bool = True) -> np
     return np.mod(swept, 2.0 * math.pi) / (2.0 * math.pi) * period_s
 
 
+def covers_full_circle(xyz: np.ndarray, bins: int = 36, share: float = 0.75) -> bool:
+    """Whether a sweep's azimuths fill at least ``share`` of ``bins`` equal sectors: what a
+    spinning lidar sees (a solid-state or Livox-style sensor sees a sector of 70-120 degrees)."""
+    if len(xyz) == 0:
+        return False
+    sector = np.floor((np.arctan2(xyz[:, 1], xyz[:, 0]) + math.pi) / (2 * math.pi) * bins).astype(int)
+    return len(np.unique(np.clip(sector, 0, bins - 1))) >= share * bins
+
+
+def beam_share(xyz: np.ndarray, beams: int = 128) -> float:
+    """Share (0..1) of points whose elevation falls in the ``beams`` most populated 0.1-degree
+    bins: near 1 for a spinning lidar's discrete beams (0.63 for KITTI's HDL-64E, whose beams
+    spread with range), low for a non-repetitive pattern (0.40 for the real Livox-style set)."""
+    r = np.linalg.norm(xyz, axis=1)
+    ok = r > 0
+    if not ok.any():
+        return 0.0
+    elevation = np.degrees(np.arcsin(np.clip(xyz[ok, 2] / r[ok], -1.0, 1.0)))
+    counts = np.bincount(np.floor((elevation + 90.0) * 10.0).astype(int).clip(0, 1800))
+    return float(np.sort(counts)[::-1][:beams].sum() / counts.sum())
+
+
+def looks_spinning(sweep: Sweep) -> bool:
+    """Whether column-angle timing fits the sensor: a ring field, or beams over the full circle."""
+    if sweep.ring is not None:
+        return True
+    xyz = np.asarray(sweep.xyz, dtype=np.float64)
+    xyz = xyz[np.all(np.isfinite(xyz), axis=1)]
+    return covers_full_circle(xyz) and beam_share(xyz) > 0.5
+
+
 def point_times(sweep: Sweep, period_s: float) -> np.ndarray:
     """Per-point times (s after the start): the sweep's own, else from the column angle."""
     if sweep.time is not None:

@@ -37,7 +37,7 @@ import numpy as np
 from rugslam.errors import RugslamError
 from rugslam.factors import imu as imu_factors
 from rugslam.geometry import interpolate_pose, one_per_voxel
-from rugslam.slam.deskew import DeskewError, SweepMotion, imu_motion, point_times
+from rugslam.slam.deskew import DeskewError, SweepMotion, column_times, imu_motion, looks_spinning
 from rugslam.slam.graph import LOOSE_TIE_INFORMATION, LioGraph, NavState
 from rugslam.slam.imu_bridge import ImuBridge
 from rugslam.slam.keyframes import Keyframe, KeyframePolicy, Keyframes
@@ -196,6 +196,7 @@ class Odometry:
         self._v_prev = np.zeros(3)
         self._delta_prev = np.eye(4)  # previous sweep-to-sweep motion (constant-velocity model)
         self._period_s = 0.1
+        self._timing: str | None = None  # how untimed sweeps are timed, decided at the first one
 
     # -- the loop ----------------------------------------------------------------------
 
@@ -292,12 +293,31 @@ class Odometry:
         r2 = np.einsum("ij,ij->i", xyz, xyz)  # NaN for a NaN point, so the range test drops it
         ok = (r2 >= self.slam.min_range_m**2) & (r2 <= self.slam.max_range_m**2)
         if sweep.time is None:
-            if not ok.any():
-                return ok, np.zeros(0)
-            return ok, point_times(Sweep(sweep.stamp_ns, xyz[ok]), self._period_s)
+            return ok, self._untimed(sweep, ok)
         times = np.asarray(sweep.time, dtype=np.float64)
         ok &= np.isfinite(times)
         return ok, times[ok]
+
+    def _untimed(self, sweep: Sweep, ok: np.ndarray) -> np.ndarray:
+        """Times (s) of a sweep's ``ok`` points when it has no time field: the column angle for
+        a spinning lidar, else zeros (the sweep is then not deskewed: pretending would distort it)."""
+        xyz = np.asarray(sweep.xyz, dtype=np.float64)[ok]
+        if self._timing is None:
+            mode = self.slam.point_timing
+            if mode == "auto":
+                mode = "column" if looks_spinning(sweep) else "none"
+            self._timing = mode
+            if mode == "column":
+                log.warning("sweeps have no per-point time field: timing points by their column angle")
+            else:
+                log.warning(
+                    "sweeps have no per-point time field and %s: they are not deskewed",
+                    "slam.point_timing is none" if self.slam.point_timing == "none"
+                    else "do not look like a spinning lidar's (no ring field, no discrete beams)",
+                )  # fmt: skip
+        if self._timing == "column" and len(xyz):
+            return column_times(xyz, self._period_s)
+        return np.zeros(len(xyz))
 
     def _initialize(self, stamp_ns: int, imu: ImuSamples) -> None:
         """First state: at the origin, gravity-aligned from the first IMU samples (yaw 0)."""

@@ -1,0 +1,118 @@
+"""Registrations judged by evidence that can fail, recovered from other guesses; the lidar-only
+real recording mapped with defaults."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rugslam.config import Config, SlamConfig
+from rugslam.eval.trajectory import evaluate
+from rugslam.geometry import rotation_angle, transform_points
+from rugslam.io.poses import read_tum
+from rugslam.pipeline import run_map
+from rugslam.slam.registration import AdaptiveThreshold, RegistrationSettings, Target
+from rugslam.slam.verification import CheckSettings, Verifier, aligned_fraction, is_degenerate, yaw_turn
+
+
+def _room(seed: int = 0) -> np.ndarray:
+    """An asymmetric walled yard with a few boxes: (N, 3) points, metres."""
+    rng = np.random.default_rng(seed)
+    parts = []
+    for x0, y0, x1, y1 in [(-20, -12, 25, -12), (25, -12, 25, 15), (25, 15, -20, 15), (-20, 15, -20, -12)]:
+        t = rng.uniform(0, 1, 4000)
+        z = rng.uniform(0, 4, 4000)
+        parts.append(np.column_stack([x0 + t * (x1 - x0), y0 + t * (y1 - y0), z]))
+    parts.append(np.column_stack([rng.uniform(-20, 25, 6000), rng.uniform(-12, 15, 6000), np.zeros(6000)]))
+    for cx, cy, s in [(5, 3, 2.0), (-8, -5, 1.5), (15, 8, 3.0), (-3, 9, 1.0)]:
+        box = rng.uniform(-s / 2, s / 2, (1500, 3)) + [cx, cy, s / 2]
+        parts.append(box)
+    return np.concatenate(parts)
+
+
+def _settings(**changes) -> CheckSettings:
+    return CheckSettings.from_config(SlamConfig(**changes))
+
+
+@pytest.fixture(scope="module")
+def scene():
+    points = _room()
+    target = Target(points, RegistrationSettings(voxel_m=0.25))
+    truth = yaw_turn(math.radians(40.0))
+    truth[:3, 3] = [1.5, -0.8, 0.0]
+    source = transform_points(np.linalg.inv(truth), _room(seed=1))  # the same place, seen from `truth`
+    source = source[np.linalg.norm(source, axis=1) < 30]
+    keep = np.unique(np.floor(source / 0.5), axis=0, return_index=True)[1]
+    source = source[np.sort(keep)]
+    return target, source, truth
+
+
+def test_aligned_fraction_tells_right_from_wrong(scene):
+    target, source, truth = scene
+    right = aligned_fraction(source, truth, target, 0.5)
+    wrong = aligned_fraction(source, truth @ yaw_turn(math.radians(25.0)), target, 0.5)
+    assert right > 0.9 and wrong < 0.5, (right, wrong)
+
+
+def test_a_prediction_40_degrees_off_is_recovered(scene):
+    """From the identity (40 deg and 1.7 m off) a tight threshold does not reach the truth;
+    the verifier notices and a turned guess finds it."""
+    target, source, truth = scene
+    verifier = Verifier(_settings())
+    prepared = Target(source, RegistrationSettings(voxel_m=0.5), downsample=False)
+    outcome = verifier.run(prepared, source, target, np.eye(4), np.eye(4), threshold_m=1.0)
+    assert outcome.ok and outcome.recovered and outcome.attempts > 1
+    E = np.linalg.inv(truth) @ outcome.registration.T_target_source
+    assert np.linalg.norm(E[:3, 3]) < 0.05 and math.degrees(rotation_angle(E[:3, :3])) < 0.3
+
+
+def test_without_recovery_the_sweep_fails_instead_of_passing(scene):
+    target, source, _ = scene
+    verifier = Verifier(_settings(recovery_yaw_step_rad=0.0))
+    prepared = Target(source, RegistrationSettings(voxel_m=0.5), downsample=False)
+    outcome = verifier.run(prepared, source, target, np.eye(4), np.eye(4), threshold_m=1.0)
+    assert not outcome.ok and outcome.registration is None and outcome.verified is not None
+
+
+def test_imu_disagreement_fails_a_registration(scene):
+    """A registration the IMU contradicts by 10 degrees does not pass, however well it aligns."""
+    target, source, truth = scene
+    verifier = Verifier(_settings(recovery_yaw_step_rad=0.0))
+    prepared = Target(source, RegistrationSettings(voxel_m=0.5), downsample=False)
+    R_imu = (truth @ yaw_turn(math.radians(10.0)))[:3, :3]
+    outcome = verifier.run(prepared, source, target, truth, np.eye(4), threshold_m=1.0, R_imu=R_imu)
+    assert not outcome.ok
+    assert outcome.verified.imu_disagreement_rad == pytest.approx(math.radians(10.0), abs=0.01)
+    agreeing = verifier.run(prepared, source, target, truth, np.eye(4), 1.0, R_imu=truth[:3, :3])
+    assert agreeing.ok
+
+
+def test_threshold_has_a_ceiling():
+    threshold = AdaptiveThreshold(2.0, 0.1, 100.0, floor_m=0.25, ceiling_m=3.0)
+    for _ in range(5):
+        threshold.update(np.eye(4), yaw_turn(math.radians(30.0)))  # 52 m at 100 m range
+    assert threshold.value_m == 3.0
+    unbounded = AdaptiveThreshold(2.0, 0.1, 100.0, floor_m=0.25)
+    unbounded.update(np.eye(4), yaw_turn(math.radians(30.0)))
+    assert unbounded.value_m > 100.0
+
+
+def test_degeneracy_from_the_information():
+    info = np.diag([1e4, 1e4, 1e4, 1e4, 1e4, 1.0])  # z barely constrained
+    assert is_degenerate(info, 1e-3) and not is_degenerate(np.eye(6) * 1e4, 1e-3)
+
+
+def test_real_lidar_only_recording_with_defaults(shared_data, tmp_path):
+    """The issue's case: 2 Hz, no IMU, no point times, fast turns. Defaults, nothing changed."""
+    bag = shared_data / "balm_lidar" / "bag"
+    reference = read_tum(shared_data / "balm_lidar" / "reference_tum.txt")
+    run = run_map(bag, tmp_path, Config())
+    poses = read_tum(tmp_path / "poses_tum.txt")
+    errors = evaluate(poses, reference)
+    assert errors.ate.rmse < 0.10, errors.ate.rmse  # 0.022 measured; 5.6 m before
+    length = np.linalg.norm(np.diff(poses.poses[:, :3, 3], axis=0), axis=1).sum()
+    ref_length = np.linalg.norm(np.diff(reference.poses[:, :3, 3], axis=0), axis=1).sum()
+    assert abs(length / ref_length - 1) < 0.02, (length, ref_length)
+    assert run.failed_registrations == 0
