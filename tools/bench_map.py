@@ -13,11 +13,16 @@ Methods:
 - rugslam: tracks + residual/free space (MappingConfig defaults);
 - rugslam tracks only / residual only: one half each (residual only = no detector at all);
 - rugslam, perfect detector: the detector without misses or noise (an upper bound);
-- no removal: every point kept (the floor).
+- no removal: every point kept (the floor);
+- DUFOMap (optional extra ``.[baselines]``) at its paper's settings with the true poses.
 ms per sweep: the mapper's own wall time per sweep (removal + map update), bag decoding excluded.
 """
 
 from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core per method, as timed (set before numpy loads)
 
 import argparse
 import time
@@ -28,7 +33,7 @@ import numpy as np
 from rugslam.config import Config, MappingConfig
 from rugslam.eval.map_quality import MapQuality, evaluate_map, iter_truth_sweeps
 from rugslam.geometry import interpolate_pose
-from rugslam.io.labels import label_path, write_labels
+from rugslam.io.labels import label_path, moving_labels, write_labels
 from rugslam.io.poses import read_tum, write_tum
 from rugslam.mapping.export import write_pcd
 from rugslam.mapping.removal import StaticMapper
@@ -60,6 +65,15 @@ def sim_tracks(sim: Path, cfg: Config, exact: bool = False) -> list[list]:
     return [r.records() for r in track_fusion(cfg.tracking, truth, frames)]
 
 
+def fresh_labels(out: Path) -> Path:
+    """OUT/labels, emptied: a previous run's labels would be scored too."""
+    labels_dir = out / "labels"
+    labels_dir.mkdir(parents=True, exist_ok=True)
+    for f in labels_dir.glob("*.label"):
+        f.unlink()
+    return labels_dir
+
+
 def run_rugslam(
     sim: Path, out: Path, mcfg: MappingConfig, tracks: list[list] | None, voxel_m: float,
     max_sweeps: int | None = None,
@@ -67,11 +81,7 @@ def run_rugslam(
     """Run the StaticMapper over a recording; write its outputs; ms per sweep."""
     gt = read_tum(sim / "ground_truth" / "lidar_poses_tum.txt")
     mapper = StaticMapper(mcfg, voxel_m)
-    labels_dir = out / "labels"
-    labels_dir.mkdir(parents=True, exist_ok=True)
-    if labels_dir.is_dir():  # a previous run's labels would be scored too
-        for f in labels_dir.glob("*.label"):
-            f.unlink()
+    labels_dir = fresh_labels(out)
     for s in iter_truth_sweeps(sim):
         k = s.index
         if max_sweeps is not None and k >= max_sweeps:
@@ -87,7 +97,46 @@ def run_rugslam(
     write_pcd(out / "static_map.pcd", mapper.static_points())
     write_pcd(out / "raw_map.pcd", mapper.raw_points())
     write_tum(out / "poses_tum.txt", gt)
-    return float(np.mean(mapper.ms[:-1])) if len(mapper.ms) > 1 else 0.0
+    stages = mapper.timing_ms()
+    print("  " + ", ".join(f"{k} {v:.1f}" for k, v in stages.items()) + " ms per sweep", flush=True)
+    return stages["total"]
+
+
+def run_dufomap(sim: Path, out: Path, voxel_m: float, max_sweeps: int | None = None) -> float:
+    """DUFOMap at its paper's settings with the true poses: integrate all, then label each; ms per sweep."""
+    from rugslam.mapping.baselines.dufomap import Dufomap
+    from rugslam.mapping.static_map import StaticMap
+
+    gt = read_tum(sim / "ground_truth" / "lidar_poses_tum.txt")
+    duf = Dufomap()
+    seconds = 0.0
+
+    def sweeps():
+        for s in iter_truth_sweeps(sim):
+            if max_sweeps is not None and s.index >= max_sweeps:
+                break
+            yield s, interpolate_pose(gt.poses[s.index], gt.poses[min(s.index + 1, len(gt) - 1)], 0.5)
+
+    n = 0
+    for s, T in sweeps():
+        t = time.perf_counter()
+        duf.integrate(s.points_map, T)
+        seconds += time.perf_counter() - t
+        n += 1
+    t = time.perf_counter()
+    duf.finish()
+    seconds += time.perf_counter() - t
+    labels_dir = fresh_labels(out)
+    static = StaticMap(voxel_m)
+    for s, T in sweeps():
+        t = time.perf_counter()
+        dyn = duf.dynamic(s.points_map, T)
+        seconds += time.perf_counter() - t
+        write_labels(label_path(labels_dir, s.index), moving_labels(dyn))
+        static.add(s.points_map[~dyn])
+    write_pcd(out / "static_map.pcd", static.points)
+    write_tum(out / "poses_tum.txt", gt)
+    return seconds * 1000 / max(n, 1)
 
 
 def row(label: str, scene: str, q: MapQuality, ms: float | None) -> str:
@@ -108,7 +157,7 @@ def main() -> None:
     ap.add_argument("--max-sweeps", type=int, default=None, help="only the first N sweeps of each")
     ap.add_argument(
         "--methods", nargs="+", default=["rugslam", "tracks", "residual", "perfect", "none"],
-        help="rugslam tracks residual perfect none",
+        help="rugslam tracks residual perfect none dufomap",
     )  # fmt: skip
     args = ap.parse_args()
     t0 = time.time()
@@ -121,6 +170,7 @@ def main() -> None:
         "residual": ("rugslam residual only", base, None),
         "perfect": ("rugslam, perfect detector", base, "perfect"),
         "none": ("no removal", base.model_copy(update={"clean": False}), None),
+        "dufomap": ("DUFOMap (true poses, 0.1 m, d_s 0.2, d_p 1)", None, None),
     }
     rows: dict[str, list[str]] = {m: [] for m in args.methods}
     totals: dict[str, MapQuality] = {}
@@ -135,7 +185,10 @@ def main() -> None:
                     track_cache[source] = sim_tracks(sim, cfg, exact=source == "perfect")
                 tracks = track_cache[source]
             out = args.work / name / m
-            ms = run_rugslam(sim, out, mcfg, tracks, voxel, args.max_sweeps)
+            if m == "dufomap":
+                ms = run_dufomap(sim, out, voxel, args.max_sweeps)
+            else:
+                ms = run_rugslam(sim, out, mcfg, tracks, voxel, args.max_sweeps)
             q = evaluate_map(sim, out)
             totals[m] = totals[m] + q if m in totals else q
             rows[m].append(row(label, name, q, ms))

@@ -55,6 +55,9 @@ from rugslam.mapping.track_boxes import BoxSettings, TrackBoxes
 from rugslam.mapping.visibility import RangeImage
 from rugslam.types import NS_PER_S, Futures, TrackedObject
 
+#: Stages timed per sweep (StaticMapper.timing_ms).
+STAGES = ("group", "range_image", "tracks", "lookup", "residual", "insert")
+
 
 @dataclass
 class _Pending:
@@ -110,6 +113,7 @@ class StaticMapper:
         self._images: deque[tuple[int, RangeImage]] = deque()  # history + pending sweeps
         self.counts: list[SweepCounts] = []  # one per committed sweep
         self.ms: list[float] = []  # per add_sweep / finish call: wall time of the mapper
+        self.stage_ms: dict[str, float] = dict.fromkeys(STAGES, 0.0)  # wall ms summed per stage
 
     # -- the pipeline's calls ------------------------------------------------------------
 
@@ -147,10 +151,12 @@ class StaticMapper:
         groups = group_by_voxel(pts, self.voxel_m)
         sums = groups.sums(pts)
         centroids = sums / np.maximum(groups.counts, 1)[:, None]
+        lap = self._lap("group", started)
         image = None
         if T_map_lidar is not None and self.cfg.residual and len(centroids):
             image = RangeImage(centroids, T_map_lidar, self.cfg.range_image_resolution_deg)
             self._images.append((index, image))
+        lap = self._lap("range_image", lap)
         inten = None if intensity is None else np.asarray(intensity, np.float64)[idx]
         self._pending.append(_Pending(index, n, idx, pts, t, inten, groups, sums, centroids, image))
         for h in self.tracks.update(tracks, futures):
@@ -168,6 +174,19 @@ class StaticMapper:
         done = [self._commit(self._pending.popleft()) for _ in range(len(self._pending))]
         self.ms.append((time.perf_counter() - started) * 1000)
         return done
+
+    def _lap(self, stage: str, since: float) -> float:
+        now = time.perf_counter()
+        self.stage_ms[stage] += (now - since) * 1000
+        return now
+
+    def timing_ms(self) -> dict[str, float]:
+        """Mean wall ms per committed sweep of each stage (group, range_image, tracks, lookup,
+        residual, insert) and their total."""
+        n = max(len(self.counts), 1)
+        out = {k: v / n for k, v in self.stage_ms.items()}
+        out["total"] = sum(out.values())
+        return out
 
     def static_points(self) -> np.ndarray:
         """(M, 3) m, voxel centroids of the kept points (of every point when ``clean`` is off)."""
@@ -191,16 +210,20 @@ class StaticMapper:
         started = time.perf_counter()
         dyn = self._by_tracks(p) if self.cfg.clean else np.zeros(len(p.points), bool)
         by_tracks = int(dyn.sum())
+        lap = self._lap("tracks", started)
         candidates, by_residual = 0, 0
         slots = self.map.slots_of(p.groups.keys)  # looked up once: residual test and insert
+        lap = self._lap("lookup", lap)
         if self.cfg.clean and self.cfg.residual and p.image is not None:
             voxel_dyn, candidates = self._by_residual(p, slots)
             extra = voxel_dyn[p.groups.inverse] & ~dyn
             by_residual = int(extra.sum())
             dyn |= extra
+        lap = self._lap("residual", lap)
         self._insert(p, dyn, slots)
         labels = np.zeros(p.n_input, np.uint32)
         labels[p.valid_idx] = moving_labels(dyn)
+        self._lap("insert", lap)
         # images older than the history window are no longer needed
         while self._images and self._images[0][0] < p.index - self.cfg.free_history_sweeps:
             self._images.popleft()

@@ -1,0 +1,1 @@
+"""Dynamic-point removal baselines, run through the same outputs as rugslam (labels + static map)."""
