@@ -4,7 +4,7 @@ Every case ends in one of two ways: a complete, valid output set (exit 0, or 130
 stop) or one clear line on stderr with exit 2. Never a traceback, an "internal error", a
 mixed or partial output set, a leaked temporary, or unbounded work.
 
-The bag is a short simulated one (2 s, 16 beams, no camera), mutated by :func:`mutate_bag`.
+The bag is a short simulated one (2 s, 32 beams, no camera), mutated by :func:`mutate_bag`.
 Signals are real: `rugslam sim` runs as a subprocess and gets SIGINT, SIGTERM or SIGKILL
 once it has recorded a few sweeps.
 """
@@ -36,18 +36,17 @@ from rugslam.sim.record import LIDAR_TOPIC, record
 from rugslam.sim.scenario import scenario_yaml
 from rugslam.types import Sweep
 
-PENDING_PIPELINE = pytest.mark.xfail(reason="pending pipeline writer", strict=False)
 
-
-def tiny(duration_s: float = 2.0):
-    return tiny_scenario(seed=5, duration_s=duration_s, camera=False, beams=16, columns=450)
+def tiny(duration_s: float = 2.0, beams: int = 16, columns: int = 450):
+    """The tiny world without camera; 16 x 450 points records fastest (the signal tests)."""
+    return tiny_scenario(seed=5, duration_s=duration_s, camera=False, beams=beams, columns=columns)
 
 
 @pytest.fixture(scope="module")
 def sim_run(tmp_path_factory) -> Path:
-    """OUT of a 2 s recording: bag/ and ground_truth/."""
+    """OUT of a 2 s recording: bag/ and ground_truth/ (32 x 900 points: enough to register)."""
     out = tmp_path_factory.mktemp("reliability") / "sim"
-    record(tiny(), out, progress=False)
+    record(tiny(beams=32, columns=900), out, progress=False)
     return out
 
 
@@ -346,7 +345,6 @@ def test_truncated_bag_is_one_line(capsys, sim_run, tmp_path):
         assert len(err) == 1
 
 
-@PENDING_PIPELINE
 def test_map_bag_without_usable_points(capsys, sim_run, tmp_path):
     def no_points(k: int, sweep: Sweep) -> Sweep:
         return Sweep(sweep.stamp_ns, sweep.xyz[:0], None if sweep.time is None else sweep.time[:0])
@@ -361,14 +359,12 @@ def test_map_bag_without_usable_points(capsys, sim_run, tmp_path):
         assert code == 0 and read_manifest(out)
 
 
-@PENDING_PIPELINE
 @pytest.mark.parametrize(("target", "expect"), [("f", "is a file"), ("f/x", "which is a file")])
 def test_map_checks_its_output_before_the_run(capsys, sim_run, tmp_path, target, expect):
     (tmp_path / "f").write_text("x")
     assert_one_line_error(capsys, "map", sim_run / "bag", "-o", tmp_path / target, "-q", expect=expect)
 
 
-@PENDING_PIPELINE
 def test_map_outputs_are_one_set(capsys, sim_run, tmp_path, monkeypatch):
     """A second Ctrl-C while the outputs are written leaves the previous complete set."""
     out = tmp_path / "map"
