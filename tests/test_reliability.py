@@ -208,6 +208,7 @@ def test_predict_eval_bad_values(capsys, tmp_path, model):
     folder, data, window = model
     base = ["predict", "eval", folder, data, *window]
     assert_one_line_error(capsys, *base, "--past", "6", "--best-of", "0", expect="--best-of 0")
+    assert_one_line_error(capsys, *base, "--past", "6", "--best-of", "5", "100000", expect="memories")
     (tmp_path / "f").write_text("x")
     for dump in (tmp_path / "f" / "d.npz", tmp_path):
         code, out, err = run_cli(capsys, *base, "--past", "6", "--dump", dump)

@@ -116,6 +116,10 @@ def evaluate(
     """
     if not best_of or min(best_of) < 1:
         raise PredictionError(f"--best-of needs K >= 1, got {' '.join(str(k) for k in best_of)}")
+    memories = len(predictor.model.net.memory) if predictor.model is not None else None
+    if memories is not None and max(best_of) > memories:
+        # more would silently be the best of all memories, under a K that was never drawn
+        raise PredictionError(f"--best-of {max(best_of)}: the model holds only {memories} memories")
     f = windows.future.shape[1]
     if f > predictor.future_steps:
         raise PredictionError(f"the model predicts {predictor.future_steps} steps, {f} were asked")
