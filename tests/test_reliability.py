@@ -133,6 +133,7 @@ def test_output_that_cannot_take_outputs(capsys, tmp_path, scenario_file, comman
 def test_eval_traj_bad_values_and_binary_files(capsys, sim_run, tmp_path):
     gt = sim_run / "ground_truth" / "lidar_poses_tum.txt"
     assert_one_line_error(capsys, "eval", "traj", gt, gt, "--max-diff", "-1", expect="--max-diff")
+    assert_one_line_error(capsys, "eval", "traj", gt, gt, "--max-diff", "1e300", expect="--max-diff")
     assert_one_line_error(capsys, "eval", "traj", gt, gt, "--delta", "nan", expect="delta")
     binary = tmp_path / "poses.bin"
     binary.write_bytes(bytes(range(256)) * 4)

@@ -27,6 +27,8 @@ from rugslam.errors import RugslamError
 from rugslam.types import NS_PER_S, Trajectory
 
 ALIGNMENTS = ("se3", "sim3", "none")
+#: s, largest stamp difference of a pair: 11 days, far beyond any use, within int64 nanoseconds
+MAX_DIFF_LIMIT_S = 1e6
 DELTA_UNITS = ("frames", "m")
 
 
@@ -258,8 +260,10 @@ def associated_poses(
         return est.poses, gt.poses
     if by != "time":
         raise TrajectoryEvalError(f"unknown association {by!r} (expected 'time' or 'index')")
-    if not (math.isfinite(max_diff_s) and max_diff_s > 0):
-        raise TrajectoryEvalError(f"--max-diff must be a positive number of seconds, got {max_diff_s:g}")
+    if not (math.isfinite(max_diff_s) and 0 < max_diff_s <= MAX_DIFF_LIMIT_S):
+        raise TrajectoryEvalError(
+            f"--max-diff must be a positive number of seconds up to {MAX_DIFF_LIMIT_S:g}, got {max_diff_s:g}"
+        )
     ie, ig = associate(est.stamps_ns, gt.stamps_ns, max_diff_s)
     if len(ie) < 3:
         raise TrajectoryEvalError(
