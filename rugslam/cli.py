@@ -12,6 +12,7 @@ import math
 import signal
 import sys
 import threading
+import warnings
 from collections.abc import Callable, Sequence
 
 from rugslam import __version__
@@ -48,7 +49,16 @@ class _TqdmHandler(logging.Handler):
             self.handleError(record)
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ARG001
+    """Python warnings (e.g. NoPointTimeWarning) as one line through tqdm, like log records."""
+    from tqdm import tqdm
+
+    tqdm.write(f"rugslam: warning: {message}", file=sys.stderr)
+
+
 def _setup_logging() -> None:
+    """Log records and Python warnings through tqdm.write: each on its own line, bar or not."""
+    warnings.showwarning = _show_warning
     root = logging.getLogger()
     if not any(isinstance(h, _TqdmHandler) for h in root.handlers):
         handler = _TqdmHandler()
