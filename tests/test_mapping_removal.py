@@ -164,3 +164,13 @@ def test_box_interpolation_extrapolation_and_futures():
     boxes.update([record(1.2, [0.2, 0, 0])], fut)
     b, _, _ = boxes.boxes_at(h, np.array([int(1.3e9), int(1.4e9)]))
     np.testing.assert_allclose(b[:, :2], [[0.2, 0.1], [0.2, 0.2]])
+
+
+def test_real_street_scans_keep_their_walls_cars_and_road(shared_data):
+    """Six real KITTI scans of a street with parked cars, no tracks: the residual test may only
+    take a sliver (a car driving ahead), never the static street."""
+    from rugslam.mapping.kitti_scans import clean_scans
+
+    clouds, dynamic, _ = clean_scans(shared_data / "kitti_scans", count=4)
+    assert len(clouds) == 4
+    assert all(d.mean() < 0.002 for d in dynamic)

@@ -14,8 +14,11 @@ Methods:
 - rugslam tracks only / residual only: one half each (residual only = no detector at all);
 - rugslam, perfect detector: the detector without misses or noise (an upper bound);
 - no removal: every point kept (the floor);
-- DUFOMap (optional extra ``.[baselines]``) at its paper's settings with the true poses.
-ms per sweep: the mapper's own wall time per sweep (removal + map update), bag decoding excluded.
+- DUFOMap (optional extra ``.[baselines]``) at its paper's settings with the true poses;
+- Removert, written from its paper (rugslam.mapping.baselines.removert), true poses.
+ms per sweep: the mapper's own CPU time per sweep (removal + map update; process time, so that
+jobs sharing the machine do not inflate it as they do wall time), bag decoding excluded; the
+per-stage wall times are printed under each row. Baselines: their CPU time per sweep likewise.
 """
 
 from __future__ import annotations
@@ -98,8 +101,10 @@ def run_rugslam(
     write_pcd(out / "raw_map.pcd", mapper.raw_points())
     write_tum(out / "poses_tum.txt", gt)
     stages = mapper.timing_ms()
-    print("  " + ", ".join(f"{k} {v:.1f}" for k, v in stages.items()) + " ms per sweep", flush=True)
-    return stages["total"]
+    cpu = sum(mapper.cpu_ms) / max(len(mapper.counts), 1)
+    wall = ", ".join(f"{k} {v:.1f}" for k, v in stages.items())
+    print(f"  {wall} ms per sweep (wall); CPU {cpu:.1f} ms", flush=True)
+    return cpu
 
 
 def run_dufomap(sim: Path, out: Path, voxel_m: float, max_sweeps: int | None = None) -> float:
@@ -119,24 +124,61 @@ def run_dufomap(sim: Path, out: Path, voxel_m: float, max_sweeps: int | None = N
 
     n = 0
     for s, T in sweeps():
-        t = time.perf_counter()
+        t = time.process_time()
         duf.integrate(s.points_map, T)
-        seconds += time.perf_counter() - t
+        seconds += time.process_time() - t
         n += 1
-    t = time.perf_counter()
+    t = time.process_time()
     duf.finish()
-    seconds += time.perf_counter() - t
+    seconds += time.process_time() - t
     labels_dir = fresh_labels(out)
     static = StaticMap(voxel_m)
     for s, T in sweeps():
-        t = time.perf_counter()
+        t = time.process_time()
         dyn = duf.dynamic(s.points_map, T)
-        seconds += time.perf_counter() - t
+        seconds += time.process_time() - t
         write_labels(label_path(labels_dir, s.index), moving_labels(dyn))
         static.add(s.points_map[~dyn])
     write_pcd(out / "static_map.pcd", static.points)
     write_tum(out / "poses_tum.txt", gt)
     return seconds * 1000 / max(n, 1)
+
+
+def run_removert(sim: Path, out: Path, voxel_m: float, max_sweeps: int | None = None) -> float:
+    """Removert (from its paper) on the run's voxel map with the true poses; ms per sweep."""
+    from rugslam.geometry import voxel_keys
+    from rugslam.mapping.baselines.removert import removert
+    from rugslam.mapping.static_map import StaticMap, group_by_voxel
+
+    gt = read_tum(sim / "ground_truth" / "lidar_poses_tum.txt")
+
+    def sweeps():
+        for s in iter_truth_sweeps(sim):
+            if max_sweeps is not None and s.index >= max_sweeps:
+                break
+            yield s, interpolate_pose(gt.poses[s.index], gt.poses[min(s.index + 1, len(gt) - 1)], 0.5)
+
+    raw = StaticMap(voxel_m)
+    views = []
+    t0 = time.process_time()
+    for s, T in sweeps():
+        g = group_by_voxel(s.points_map, voxel_m)
+        raw.add_groups(g.keys, g.sums(s.points_map), g.counts)
+        views.append(((g.sums(s.points_map) / g.counts[:, None]).astype(np.float32), T))
+    keys, slots = raw.index.items()
+    centroids = raw._sums[slots] / raw._counts[slots, None]
+    dyn_slot = np.zeros(raw.index.slot_capacity, bool)
+    dyn_slot[slots] = removert(centroids, views)
+    seconds = time.process_time() - t0
+    labels_dir = fresh_labels(out)
+    static = StaticMap(voxel_m)
+    for s, _ in sweeps():
+        dyn = dyn_slot[raw.slots_of(voxel_keys(s.points_map, voxel_m))]
+        write_labels(label_path(labels_dir, s.index), moving_labels(dyn))
+        static.add(s.points_map[~dyn])
+    write_pcd(out / "static_map.pcd", static.points)
+    write_tum(out / "poses_tum.txt", gt)
+    return seconds * 1000 / max(len(views), 1)
 
 
 def row(label: str, scene: str, q: MapQuality, ms: float | None) -> str:
@@ -157,7 +199,7 @@ def main() -> None:
     ap.add_argument("--max-sweeps", type=int, default=None, help="only the first N sweeps of each")
     ap.add_argument(
         "--methods", nargs="+", default=["rugslam", "tracks", "residual", "perfect", "none"],
-        help="rugslam tracks residual perfect none dufomap",
+        help="rugslam tracks residual perfect none dufomap removert",
     )  # fmt: skip
     args = ap.parse_args()
     t0 = time.time()
@@ -171,6 +213,7 @@ def main() -> None:
         "perfect": ("rugslam, perfect detector", base, "perfect"),
         "none": ("no removal", base.model_copy(update={"clean": False}), None),
         "dufomap": ("DUFOMap (true poses, 0.1 m, d_s 0.2, d_p 1)", None, None),
+        "removert": ("Removert (ours, from its paper; true poses)", None, None),
     }
     rows: dict[str, list[str]] = {m: [] for m in args.methods}
     totals: dict[str, MapQuality] = {}
@@ -187,6 +230,8 @@ def main() -> None:
             out = args.work / name / m
             if m == "dufomap":
                 ms = run_dufomap(sim, out, voxel, args.max_sweeps)
+            elif m == "removert":
+                ms = run_removert(sim, out, voxel, args.max_sweeps)
             else:
                 ms = run_rugslam(sim, out, mcfg, tracks, voxel, args.max_sweeps)
             q = evaluate_map(sim, out)

@@ -113,6 +113,7 @@ class StaticMapper:
         self._images: deque[tuple[int, RangeImage]] = deque()  # history + pending sweeps
         self.counts: list[SweepCounts] = []  # one per committed sweep
         self.ms: list[float] = []  # per add_sweep / finish call: wall time of the mapper
+        self.cpu_ms: list[float] = []  # the same calls' CPU time (this process), ms
         self.stage_ms: dict[str, float] = dict.fromkeys(STAGES, 0.0)  # wall ms summed per stage
 
     # -- the pipeline's calls ------------------------------------------------------------
@@ -138,7 +139,7 @@ class StaticMapper:
         residual test skips this sweep); ``intensity`` (N,) optional; ``futures``: predicted
         futures of the tracks (in ``map``), optional.
         """
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         points_map = np.asarray(points_map, np.float64)[:, :3]
         n = len(points_map)
         # one finiteness test on the coordinates' sum: a third of np.all(np.isfinite(...), axis=1)
@@ -166,13 +167,15 @@ class StaticMapper:
         while len(self._pending) > self.cfg.delay_sweeps:
             done.append(self._commit(self._pending.popleft()))
         self.ms.append((time.perf_counter() - started) * 1000)
+        self.cpu_ms.append((time.process_time() - cpu) * 1000)
         return done
 
     def finish(self) -> list[tuple[int, np.ndarray]]:
         """Commit every sweep still held (end of the bag, or an interrupted run)."""
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         done = [self._commit(self._pending.popleft()) for _ in range(len(self._pending))]
         self.ms.append((time.perf_counter() - started) * 1000)
+        self.cpu_ms.append((time.process_time() - cpu) * 1000)
         return done
 
     def _lap(self, stage: str, since: float) -> float:

@@ -22,9 +22,16 @@ from scipy.ndimage import minimum_filter
 class RangeImage:
     """The nearest return per (elevation, azimuth) pixel of one sweep, about its sensor origin."""
 
-    def __init__(self, points_map: np.ndarray, T_map_lidar: np.ndarray, resolution_deg: float = 1.0) -> None:
+    def __init__(
+        self,
+        points_map: np.ndarray,
+        T_map_lidar: np.ndarray,
+        resolution_deg: float = 1.0,
+        dilate: bool = True,
+    ) -> None:
         """``points_map`` (N, 3) m: the sweep's points (e.g. voxel centroids) in ``map``;
-        ``T_map_lidar`` (4, 4): the sensor pose whose origin the rays leave from."""
+        ``T_map_lidar`` (4, 4): the sensor pose whose origin the rays leave from; ``dilate``:
+        the 3x3 minimum (off: each pixel's own nearest return, as Removert compares)."""
         self.res = np.deg2rad(resolution_deg)
         self.cols = int(np.ceil(2 * np.pi / self.res))
         self.rows = int(np.ceil(np.pi / self.res)) + 1
@@ -35,7 +42,9 @@ class RangeImage:
         np.minimum.at(flat, pix, rng.astype(np.float32))
         # 3x3 minimum over the pixels with returns, wrapping around in azimuth; a pixel with no
         # return among its neighbours stays unknown (0: never free)
-        image = minimum_filter(flat.reshape(self.rows, self.cols), size=3, mode=("nearest", "wrap"))
+        image = flat.reshape(self.rows, self.cols)
+        if dilate:
+            image = minimum_filter(image, size=3, mode=("nearest", "wrap"))
         image[np.isinf(image)] = 0.0
         self.image = image
 
@@ -47,6 +56,11 @@ class RangeImage:
         col = ((az + np.pi) / self.res).astype(np.int64) % self.cols
         row = np.clip(((el + np.pi / 2) / self.res).astype(np.int64), 0, self.rows - 1)
         return row * self.cols + col, rng
+
+    def ranges(self, q_map: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For points (M, 3): this sweep's range at their pixel (0 = unknown) and their own range, m."""
+        pix, rng = self._project(np.asarray(q_map, float).reshape(-1, 3))
+        return self.image.ravel()[pix], rng
 
     def seen_free(self, q_map: np.ndarray, margin_m: float, margin_per_m: float = 0.0) -> np.ndarray:
         """Whether this sweep's rays went beyond each point (M, 3) by more than
