@@ -100,8 +100,8 @@ def record(
     ConfigError, UsageError: one line each).
     """
     started = time.perf_counter()
-    out = check_output_dir(out_dir)
     scenario = with_overrides(scenario, duration_s=duration_s, seed=seed)
+    out = check_output_dir(out_dir)  # creates missing parents: only once the values are good
     with graceful_interrupt() as stop:  # a Ctrl-C while the world is built stops before sweep 0
         sim = build(scenario)
         build_s = time.perf_counter() - started
