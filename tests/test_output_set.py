@@ -202,3 +202,13 @@ def test_ctrl_c_during_the_commit_waits_until_the_set_is_whole(tmp_path, monkeyp
         _write_set(out, "two", ("a.txt", "b.txt", "c.txt"))
     assert set(_contents(out).values()) - {(out / MANIFEST).read_text()} == {"two"}
     assert _temps(tmp_path) == []
+
+
+def test_atomic_path_replaces_a_folder_whole(tmp_path):
+    target = tmp_path / "model"
+    target.mkdir()
+    (target / "old.pt").write_text("old")
+    with files.atomic_path(target) as tmp:
+        tmp.mkdir()
+        (tmp / "new.pt").write_text("new")
+    assert [p.name for p in target.iterdir()] == ["new.pt"] and _temps(tmp_path) == []
