@@ -181,6 +181,31 @@ def run_removert(sim: Path, out: Path, voxel_m: float, max_sweeps: int | None = 
     return seconds * 1000 / max(len(views), 1)
 
 
+def timing(sim: Path, mcfg: MappingConfig, tracks: list[list], voxel_m: float, sweeps: int = 60) -> str:
+    """The mapper alone on sweeps held in memory (no bag decoding, no file writing): CPU and
+    wall ms per sweep, per stage (the stages' wall times), median over the sweeps."""
+    gt = read_tum(sim / "ground_truth" / "lidar_poses_tum.txt")
+    held = []
+    for s in iter_truth_sweeps(sim):
+        if s.index >= sweeps:
+            break
+        k = s.index
+        times = s.stamp_ns + np.round(s.rel_s.astype(np.float64) * NS_PER_S).astype(np.int64)
+        T = interpolate_pose(gt.poses[k], gt.poses[min(k + 1, len(gt) - 1)], 0.5)
+        held.append((k, s.points_map, times, T, s.intensity))
+    mapper = StaticMapper(mcfg, voxel_m)
+    for k, pts, times, T, inten in held:
+        mapper.add_sweep(k, pts, times, None, tracks[k], T, inten)
+    mapper.finish()
+    cpu, wall = np.median(mapper.cpu_ms[:-1]), np.median(mapper.ms[:-1])
+    stages = ", ".join(f"{k} {v:.1f}" for k, v in mapper.timing_ms().items())
+    points = np.mean([len(h[1]) for h in held])
+    return (
+        f"{sim.name}: {len(held)} sweeps of {points:.0f} points: median {cpu:.1f} ms CPU, {wall:.1f} ms wall "
+        f"per sweep; mean wall per stage: {stages}"
+    )
+
+
 def row(label: str, scene: str, q: MapQuality, ms: float | None) -> str:
     g = q.ghosts
     cells = [
@@ -201,6 +226,7 @@ def main() -> None:
         "--methods", nargs="+", default=["rugslam", "tracks", "residual", "perfect", "none"],
         help="rugslam tracks residual perfect none dufomap removert",
     )  # fmt: skip
+    ap.add_argument("--timing", action="store_true", help="only time the mapper on 60 sweeps held in memory")
     args = ap.parse_args()
     t0 = time.time()
     cfg = Config()
@@ -215,6 +241,11 @@ def main() -> None:
         "dufomap": ("DUFOMap (true poses, 0.1 m, d_s 0.2, d_p 1)", None, None),
         "removert": ("Removert (ours, from its paper; true poses)", None, None),
     }
+    if args.timing:
+        for name in args.scenarios:
+            sim = recording(args.work, name, args.duration)
+            print(timing(sim, base, sim_tracks(sim, cfg), voxel), flush=True)
+        return
     rows: dict[str, list[str]] = {m: [] for m in args.methods}
     totals: dict[str, MapQuality] = {}
     for name in args.scenarios:

@@ -154,7 +154,7 @@ class StaticMapper:
         centroids = sums / np.maximum(groups.counts, 1)[:, None]
         lap = self._lap("group", started)
         image = None
-        if T_map_lidar is not None and self.cfg.residual and len(centroids):
+        if T_map_lidar is not None and self.cfg.clean and self.cfg.residual and len(centroids):
             image = RangeImage(centroids, T_map_lidar, self.cfg.range_image_resolution_deg)
             self._images.append((index, image))
         lap = self._lap("range_image", lap)
