@@ -103,7 +103,8 @@ def run_rugslam(
     stages = mapper.timing_ms()
     cpu = sum(mapper.cpu_ms) / max(len(mapper.counts), 1)
     wall = ", ".join(f"{k} {v:.1f}" for k, v in stages.items())
-    print(f"  {wall} ms per sweep (wall); CPU {cpu:.1f} ms", flush=True)
+    size = f"map {len(mapper.map.index)} voxels, {mapper.map.nbytes / 1e6:.0f} MB"
+    print(f"  {wall} ms per sweep (wall); CPU {cpu:.1f} ms; {size}", flush=True)
     return cpu
 
 
