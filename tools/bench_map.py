@@ -15,7 +15,7 @@ Methods:
 - rugslam, perfect detector: the detector without misses or noise (an upper bound);
 - no removal: every point kept (the floor);
 - DUFOMap (optional extra ``.[baselines]``) at its paper's settings with the true poses;
-- Removert, written from its paper (rugslam.mapping.baselines.removert), true poses.
+- Removert and ERASOR, written from their papers (rugslam.mapping.baselines), true poses.
 ms per sweep: the mapper's own CPU time per sweep (removal + map update; process time, so that
 jobs sharing the machine do not inflate it as they do wall time), bag decoding excluded; the
 per-stage wall times are printed under each row. Baselines: their CPU time per sweep likewise.
@@ -145,11 +145,14 @@ def run_dufomap(sim: Path, out: Path, voxel_m: float, max_sweeps: int | None = N
     return seconds * 1000 / max(n, 1)
 
 
-def run_removert(sim: Path, out: Path, voxel_m: float, max_sweeps: int | None = None) -> float:
-    """Removert (from its paper) on the run's voxel map with the true poses; ms per sweep."""
+def run_offline(method: str, sim: Path, out: Path, voxel_m: float, max_sweeps: int | None = None) -> float:
+    """Removert or ERASOR (from their papers) on the run's voxel map with the true poses; ms per sweep."""
     from rugslam.geometry import voxel_keys
+    from rugslam.mapping.baselines.erasor import erasor
     from rugslam.mapping.baselines.removert import removert
     from rugslam.mapping.static_map import StaticMap, group_by_voxel
+
+    clean = {"removert": removert, "erasor": erasor}[method]
 
     gt = read_tum(sim / "ground_truth" / "lidar_poses_tum.txt")
 
@@ -169,7 +172,7 @@ def run_removert(sim: Path, out: Path, voxel_m: float, max_sweeps: int | None = 
     keys, slots = raw.index.items()
     centroids = raw._sums[slots] / raw._counts[slots, None]
     dyn_slot = np.zeros(raw.index.slot_capacity, bool)
-    dyn_slot[slots] = removert(centroids, views)
+    dyn_slot[slots] = clean(centroids, views)
     seconds = time.process_time() - t0
     labels_dir = fresh_labels(out)
     static = StaticMap(voxel_m)
@@ -225,7 +228,7 @@ def main() -> None:
     ap.add_argument("--max-sweeps", type=int, default=None, help="only the first N sweeps of each")
     ap.add_argument(
         "--methods", nargs="+", default=["rugslam", "tracks", "residual", "perfect", "none"],
-        help="rugslam tracks residual perfect none dufomap removert",
+        help="rugslam tracks residual perfect none dufomap removert erasor",
     )  # fmt: skip
     ap.add_argument("--timing", action="store_true", help="only time the mapper on 60 sweeps held in memory")
     args = ap.parse_args()
@@ -241,6 +244,7 @@ def main() -> None:
         "none": ("no removal", base.model_copy(update={"clean": False}), None),
         "dufomap": ("DUFOMap (true poses, 0.1 m, d_s 0.2, d_p 1)", None, None),
         "removert": ("Removert (ours, from its paper; true poses)", None, None),
+        "erasor": ("ERASOR (ours, from its paper; true poses)", None, None),
     }
     if args.timing:
         for name in args.scenarios:
@@ -262,8 +266,8 @@ def main() -> None:
             out = args.work / name / m
             if m == "dufomap":
                 ms = run_dufomap(sim, out, voxel, args.max_sweeps)
-            elif m == "removert":
-                ms = run_removert(sim, out, voxel, args.max_sweeps)
+            elif m in ("removert", "erasor"):
+                ms = run_offline(m, sim, out, voxel, args.max_sweeps)
             else:
                 ms = run_rugslam(sim, out, mcfg, tracks, voxel, args.max_sweeps)
             q = evaluate_map(sim, out)
