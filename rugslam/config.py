@@ -77,6 +77,21 @@ class IoConfig(Section):
     max_latency_s: float = Field(
         0.2, description="s, longest a message may be recorded after its stamp and still join its frame"
     )
+    point_time_scale: float = Field(
+        1.0, gt=0, description="unitless, per-point time x this = s (0.001 for a driver writing ms)"
+    )
+    imu_gyro_scale: float = Field(
+        1.0, gt=0, description="unitless, gyro reading x this = rad/s (0.0174533 for deg/s)"
+    )
+    imu_accel_scale: float = Field(
+        1.0, gt=0, description="unitless, accelerometer reading x this = m/s^2 (9.80665 for g)"
+    )
+    imu_time_offset_s: float = Field(
+        0.0, description="s, added to IMU stamps to put them on the lidar's clock"
+    )
+    check_inputs: bool = Field(
+        True, description="refuse inputs whose units look wrong before the run (bool; off to force)"
+    )
 
 
 class PredictionConfig(Section):

@@ -27,14 +27,15 @@ from rugslam.errors import BagError, RugslamError
 from rugslam.geometry import transform_points
 from rugslam.interrupt import StopRequest, graceful_interrupt
 from rugslam.io.bag_reader import BagReader, open_bag
-from rugslam.io.frames import SensorTopics, find_topics, iter_frames
+from rugslam.io.frames import SensorTopics, SensorUnits, find_topics, iter_frames
 from rugslam.io.output_set import check_output_dir
+from rugslam.io.plausibility import InputReport, check_inputs
 from rugslam.mapping.voxel_map import VoxelMap
 from rugslam.results import Results
 from rugslam.slam.deskew import SweepMotion
 from rugslam.slam.graph import LioGraph
 from rugslam.slam.odometry import Odometry, SweepEstimate, SweepResult
-from rugslam.types import Frame, FrameDetections, Futures, Sweep, TrackReport
+from rugslam.types import NS_PER_S, Frame, FrameDetections, Futures, Sweep, TrackReport
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +50,7 @@ class MapPlan:
     imu_frame: str | None
     T_imu_lidar: np.ndarray | None
     lidar_only: bool
+    inputs: InputReport | None = None
 
     def format(self) -> str:
         lines = [f"bag     {self.bag}", f"lidar   {self.topics.lidar}"]
@@ -148,9 +150,10 @@ class Pipeline:
         if self.plan is None:
             raise RugslamError("this pipeline was not planned from a bag: build it with Pipeline.from_bag")
         io = self.cfg.io
-        return iter_frames(
-            bag, self.plan.topics.lidar, self.plan.topics.imu, None, io.max_image_offset_s, io.max_latency_s
-        )
+        offset_ns = int(round(io.imu_time_offset_s * NS_PER_S))
+        units = SensorUnits(io.point_time_scale, io.imu_gyro_scale, io.imu_accel_scale, offset_ns)
+        t = self.plan.topics
+        return iter_frames(bag, t.lidar, t.imu, None, io.max_image_offset_s, io.max_latency_s, units)
 
     def step(self, frame: Frame) -> FrameResult:
         """One sweep through every stage."""
@@ -254,6 +257,7 @@ def plan_run(bag: BagReader, cfg: Config) -> MapPlan:
         raise BagError(f"{bag.path}: no IMU topic (sensor_msgs/Imu), and slam.require_imu is set")
     if topics.imu is None:
         log.warning("%s: no IMU topic: running lidar-only odometry", bag.path)
+    inputs = check_inputs(bag, topics.lidar, topics.imu, cfg.io)
     lidar_frame = _first_frame_id(bag, topics.lidar)
     imu_frame = _first_frame_id(bag, topics.imu) if topics.imu else None
     T_imu_lidar = None
@@ -262,7 +266,7 @@ def plan_run(bag: BagReader, cfg: Config) -> MapPlan:
             T_imu_lidar = bag.transform_tree().lookup(imu_frame, lidar_frame)
         except BagError:
             log.warning("no /tf_static transform %s -> %s: assuming identity", imu_frame, lidar_frame)
-    return MapPlan(bag.path, topics, lidar_frame, imu_frame, T_imu_lidar, topics.imu is None)
+    return MapPlan(bag.path, topics, lidar_frame, imu_frame, T_imu_lidar, topics.imu is None, inputs)
 
 
 def _first_frame_id(bag: BagReader, topic: str) -> str | None:

@@ -15,6 +15,16 @@ io:
   max_image_offset_s: 0.05
   # s, longest a message may be recorded after its stamp and still join its frame
   max_latency_s: 0.2
+  # unitless, per-point time x this = s (0.001 for a driver writing ms)
+  point_time_scale: 1.0
+  # unitless, gyro reading x this = rad/s (0.0174533 for deg/s)
+  imu_gyro_scale: 1.0
+  # unitless, accelerometer reading x this = m/s^2 (9.80665 for g)
+  imu_accel_scale: 1.0
+  # s, added to IMU stamps to put them on the lidar's clock
+  imu_time_offset_s: 0.0
+  # refuse inputs whose units look wrong before the run (bool; off to force)
+  check_inputs: true
 # 3D multi-object tracking
 tracking:
   # s, time between frames when detections carry none

@@ -120,6 +120,22 @@ def _common_prefix(a: str, b: str | None) -> str:
 # frames
 
 
+@dataclass(frozen=True)
+class SensorUnits:
+    """Corrections for sensors that do not follow REP-103 units or share the lidar's clock:
+    per-point ``time`` x ``point_time_scale`` = s; gyro x ``gyro_scale`` = rad/s; acceleration x
+    ``accel_scale`` = m/s^2; IMU stamp + ``imu_time_offset_ns`` = the lidar's clock."""
+
+    point_time_scale: float = 1.0
+    gyro_scale: float = 1.0
+    accel_scale: float = 1.0
+    imu_time_offset_ns: int = 0
+
+    @property
+    def identity(self) -> bool:
+        return self == SensorUnits()
+
+
 def iter_frames(
     reader: BagReader,
     lidar_topic: str,
@@ -127,6 +143,7 @@ def iter_frames(
     camera_topic: str | None = None,
     max_image_offset_s: float = 0.05,
     max_latency_s: float = 0.2,
+    units: SensorUnits | None = None,
 ) -> Iterator[Frame]:
     """Yield one :class:`Frame` per sweep on ``lidar_topic``, in order of sweep stamp.
 
@@ -141,7 +158,7 @@ def iter_frames(
     The bag is streamed. A frame is closed once the bag's log time passes
     ``max(e_k, s_k + max_image_offset_s) + max_latency_s``: messages that arrive (log time)
     more than ``max_latency_s`` after their header stamp, or that much out of order, are
-    missed.
+    missed. ``units`` corrects sensors in other units or clocks before anything else.
     """
     topics = [t for t in (lidar_topic, imu_topic, camera_topic) if t]
     for topic in topics:
@@ -149,6 +166,7 @@ def iter_frames(
     state = _FrameAssembler(
         int(round(max_image_offset_s * NS_PER_S)), int(round(max_latency_s * NS_PER_S)), reader.path.name
     )
+    state.units = units or SensorUnits()
     for topic, log_ns, msg in reader.messages(topics):
         if topic == lidar_topic:
             state.add_sweep(_sweep(msg, topic))
@@ -182,8 +200,12 @@ class _FrameAssembler:
         self.previous_start: int | None = None  # s_{k-1} of the next frame to close
         self.last_imu_ns = -1
         self.warned: set[str] = set()
+        self.units = SensorUnits()
 
     def add_sweep(self, sweep: Sweep) -> None:
+        if sweep.time is not None and self.units.point_time_scale != 1.0:
+            scaled = (sweep.time * self.units.point_time_scale).astype(np.float32)
+            sweep = dataclasses.replace(sweep, time=scaled)
         sweep = self._checked_times(sweep)
         if self.sweeps and sweep.stamp_ns <= self.sweeps[-1].stamp_ns:
             self._warn_once("sweeps", f"{self.source}: lidar sweeps out of order or repeated; dropped one")
@@ -213,6 +235,9 @@ class _FrameAssembler:
 
     def add_imu(self, msg: Any) -> None:
         sample = imu_sample(msg)
+        if not self.units.identity:
+            u = self.units
+            sample = (sample[0] + u.imu_time_offset_ns, sample[1] * u.gyro_scale, sample[2] * u.accel_scale)
         self.imu_frame = msg.header.frame_id
         _, gyro, accel = sample
         if not (np.all(np.abs(gyro) <= MAX_GYRO_RAD_S) and np.all(np.abs(accel) <= MAX_ACCEL_M_S2)):

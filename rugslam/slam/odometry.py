@@ -50,7 +50,7 @@ from rugslam.slam.registration import (
     RegistrationSettings,
     Target,
 )
-from rugslam.slam.verification import CheckSettings, Outcome, Verifier
+from rugslam.slam.verification import CheckSettings, ImuAgreement, Outcome, Verifier
 from rugslam.types import NS_PER_S, Frame, ImuSamples, Sweep, Trajectory
 
 if TYPE_CHECKING:
@@ -176,6 +176,7 @@ class Odometry:
             ceiling_m=slam.registration_max_threshold_m,
         )
         self.verifier = Verifier(CheckSettings.from_config(slam))
+        self.imu_agreement = ImuAgreement()
         self.loops = LoopDetector(
             self.settings, slam.loop_radius_m, slam.loop_min_age_s, slam.loop_min_inlier_fraction
         )
@@ -384,6 +385,9 @@ class Odometry:
         outcome = self.verifier.run(
             prepared, source, self._target, T_pred, self._T_prev, self.threshold.value_m, R_imu
         )
+        finding = self.imu_agreement.observe(outcome.verified, outcome.ok)
+        if finding is not None:
+            log.warning(finding)
         if not outcome.ok:
             best = outcome.verified
             aligned = f"{best.aligned_fraction:.2f}" if best is not None else "none"

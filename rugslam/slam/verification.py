@@ -74,6 +74,8 @@ class Verified:
     aligned_fraction: float  # 0..1, see the module doc
     imu_disagreement_rad: float  # nan without an IMU
     degenerate: bool
+    imu_angle_rad: float = math.nan  # the IMU's rotation since the previous sweep
+    lidar_angle_rad: float = math.nan  # the registration's
 
     def passes(self, settings: CheckSettings, bar: float) -> bool:
         """True when aligned above ``bar`` (0..1) and agreeing with the IMU."""
@@ -158,11 +160,13 @@ class Verifier:
             return None
         s = self.settings
         aligned = aligned_fraction(points, reg.T_target_source, target, s.check_distance_m)
-        disagreement = math.nan
+        disagreement = imu_angle = lidar_angle = math.nan
         if R_imu is not None:  # the sweep-to-sweep rotation, registered vs the IMU's
             R_reg = T_prev[:3, :3].T @ reg.T_target_source[:3, :3]
             disagreement = rotation_angle(R_imu.T @ R_reg)
-        return Verified(reg, aligned, disagreement, is_degenerate(reg.information, s.degenerate_ratio))
+            imu_angle, lidar_angle = rotation_angle(R_imu), rotation_angle(R_reg)
+        degenerate = is_degenerate(reg.information, s.degenerate_ratio)
+        return Verified(reg, aligned, disagreement, degenerate, imu_angle, lidar_angle)
 
     def run(
         self,
@@ -183,7 +187,10 @@ class Verifier:
         if best is not None and self._passes(best):
             return self._done(Outcome(best, True, False, 1))
         attempts = 1
-        for T_init in self._guesses(T_pred, T_prev):
+        guesses = self._guesses(T_pred, T_prev)
+        if best is not None and best.aligned_fraction >= self.bar:
+            guesses = guesses[:1]  # aligned well but the IMU disagrees: a turned guess will not help
+        for T_init in guesses:
             attempts += 1
             found = self._attempt(source, points, target, T_init, threshold_m, T_prev, R_imu)
             if found is None:
@@ -219,3 +226,46 @@ class Verifier:
         for yaw in yaws:
             guesses += [T_pred @ yaw_turn(yaw), T_prev @ yaw_turn(yaw)]
         return guesses
+
+
+class ImuAgreement:
+    """Watches the IMU's sweep-to-sweep rotations against the lidar's over the first sweeps and
+    says once when they disagree: by a units factor (a gyro in deg/s turns 57 times too far),
+    or on most sweeps (another clock, or a wrong lidar-IMU extrinsic)."""
+
+    #: sweeps watched; rad, smaller registered turns say nothing about a scale
+    WATCH = 30
+    MIN_ANGLE_RAD = math.radians(0.5)
+
+    def __init__(self) -> None:
+        self.findings: list[str] = []
+        self._ratios: list[float] = []
+        self._seen = 0
+        self._failed = 0
+
+    def observe(self, verified: Verified | None, passed: bool) -> str | None:
+        """Record one sweep; returns a finding the first time there is one."""
+        if verified is None or math.isnan(verified.imu_angle_rad) or self._seen >= self.WATCH:
+            return None
+        self._seen += 1
+        self._failed += not passed
+        if verified.lidar_angle_rad > self.MIN_ANGLE_RAD:
+            self._ratios.append(verified.imu_angle_rad / verified.lidar_angle_rad)
+        finding = None
+        if len(self._ratios) >= 8 and not self.findings:
+            ratio = float(np.median(self._ratios))
+            if 40.0 < ratio < 80.0:
+                finding = (
+                    f"the IMU turns {ratio:.1f} times as far as the lidar: the gyro looks like deg/s; "
+                    f"set io.imu_gyro_scale: 0.0174533"
+                )
+        persistent = self._seen == self.WATCH and self._failed > self.WATCH // 2
+        if finding is None and persistent and not self.findings:
+            finding = (
+                f"the IMU's rotation disagrees with the lidar's on {self._failed} of the first "
+                f"{self.WATCH} sweeps: check io.imu_time_offset_s, the lidar-IMU extrinsic "
+                "(/tf_static) and the gyro's units"
+            )
+        if finding is not None:
+            self.findings.append(finding)
+        return finding
