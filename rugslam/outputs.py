@@ -7,15 +7,19 @@ interrupted write leaves the previous complete set or the new one, never a mix:
 - ``poses_tum.txt`` / ``poses_kitti.txt``: T_map_lidar at each sweep start (one line per sweep);
 - ``map.pcd``: the registered points, one centroid per ``map_export_voxel_m`` voxel;
 - ``config.yaml``: the effective configuration;
-- ``timing.csv``: per sweep, the milliseconds of each stage and whether registration succeeded.
+- ``timing.csv``: per sweep, the milliseconds of each stage and whether registration succeeded;
+- ``summary.json``: the run in numbers (counts, failed / recovered registrations, per-stage ms,
+  warnings such as implausible motion) and the config's hash.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections.abc import Sequence
 from pathlib import Path
 
-from rugslam.config import Config, write_config
+from rugslam.config import Config, to_yaml, write_config
 from rugslam.io.files import atomic_write_text
 from rugslam.io.output_set import OutputSet
 from rugslam.io.poses import write_kitti, write_tum
@@ -40,12 +44,19 @@ TIMING_COLUMNS = (
 )
 
 #: The files every run writes.
-RUN_FILES = ("poses_tum.txt", "poses_kitti.txt", "map.pcd", "config.yaml", "timing.csv")
+RUN_FILES = ("poses_tum.txt", "poses_kitti.txt", "map.pcd", "config.yaml", "timing.csv", "summary.json")
 
 
-def write_run(output: str | Path, results: Results, cfg: Config) -> list[str]:
+def config_hash(cfg: Config) -> str:
+    """sha256 of the effective config's YAML: two runs with the same hash ran the same settings."""
+    return hashlib.sha256(to_yaml(cfg).encode()).hexdigest()
+
+
+def write_run(output: str | Path, results: Results, cfg: Config, summary: dict | None = None) -> list[str]:
     """Write a run's files into ``output`` as one set; returns their names."""
+    summary = {**(summary or {}), "config_sha256": config_hash(cfg)}
     with OutputSet(output) as staged:
+        atomic_write_text(staged / "summary.json", json.dumps(summary, indent=2) + "\n")
         write_tum(staged / "poses_tum.txt", results.trajectory)
         write_kitti(staged / "poses_kitti.txt", results.trajectory)
         write_pcd(staged / "map.pcd", results.raw_map())

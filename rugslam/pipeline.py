@@ -35,6 +35,7 @@ from rugslam.results import Results
 from rugslam.slam.deskew import SweepMotion
 from rugslam.slam.graph import LioGraph
 from rugslam.slam.odometry import Odometry, SweepEstimate, SweepResult
+from rugslam.slam.trajectory_check import implausible_motion
 from rugslam.types import NS_PER_S, Frame, FrameDetections, Futures, Sweep, TrackReport
 
 log = logging.getLogger(__name__)
@@ -192,6 +193,43 @@ class MapRun:
     wall_s: float = 0.0
     interrupted: bool = False
     sweeps: list[SweepResult] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # implausible motion, input findings
+
+    @property
+    def length_m(self) -> float:
+        traj = self.trajectory
+        if traj is None or len(traj) < 2:
+            return 0.0
+        return float(np.sum(np.linalg.norm(np.diff(traj.poses[:, :3, 3], axis=0), axis=1)))
+
+    def summary(self) -> dict:
+        """The run in numbers (summary.json): counts, per-stage ms, what was suspicious."""
+        from rugslam import __version__
+        from rugslam.slam.odometry import STAGES
+
+        stage_ms = {}
+        for stage in STAGES:
+            values = np.array([s.timing_ms.get(stage, 0.0) for s in self.sweeps])
+            if len(values):
+                stage_ms[stage] = {"mean": float(values.mean()), "max": float(values.max())}
+        return {
+            "rugslam_version": __version__,
+            "bag": str(self.plan.bag),
+            "sweeps": len(self.sweeps),
+            "interrupted": self.interrupted,
+            "wall_s": round(self.wall_s, 3),
+            "sweeps_per_s": round(self.sweeps_per_s, 3),
+            "trajectory_length_m": round(self.length_m, 3),
+            "keyframes": self.keyframes,
+            "loop_closures": self.loop_closures,
+            "failed_registrations": self.failed_registrations,
+            "recovered_registrations": self.recovered_registrations,
+            "degenerate_registrations": self.degenerate_registrations,
+            "lidar_only": self.plan.lidar_only,
+            "map_points": self.map_points,
+            "stage_ms": stage_ms,
+            "warnings": list(self.warnings),
+        }
 
     @property
     def trajectory(self):
@@ -227,8 +265,7 @@ class MapRun:
 
     def format(self) -> str:
         state = "interrupted after" if self.interrupted else "mapped"
-        traj = self.trajectory
-        length = float(np.sum(np.linalg.norm(np.diff(traj.poses[:, :3, 3], axis=0), axis=1))) if traj else 0.0
+        length = self.length_m
         from rugslam.outputs import RUN_FILES
 
         return "\n".join(
@@ -240,6 +277,7 @@ class MapRun:
                 f"({self.recovered_registrations} recovered, {self.degenerate_registrations} degenerate)",
                 f"  map {self.map_points} points",
                 f"  outputs in {self.output}: {' '.join(RUN_FILES)}",
+                *(f"  warning: {w}" for w in self.warnings),
             ]
         )
 
@@ -319,10 +357,16 @@ def run_map(
             f"(finite, within slam.min_range_m..max_range_m): nothing to map"
         )
     run.results = pipeline.results()
+    slam = cfg.slam
+    run.warnings = [
+        *(pipeline.plan.inputs.warnings if pipeline.plan.inputs else ()),
+        *pipeline.odometry.imu_agreement.findings,
+        *implausible_motion(run.results.trajectory, slam.max_speed_mps, slam.max_turn_rate_rad_s),
+    ]
     # a first Ctrl-C while writing waits for the set to be whole; a second abandons it (the
     # previous set stays, the staging folder is removed)
     with graceful_interrupt() as stop_writing:
-        write_run(out, run.results, cfg)
+        write_run(out, run.results, cfg, run.summary())
     run.interrupted = run.interrupted or stop_writing.requested
     return run
 

@@ -3,6 +3,8 @@ bad input as one line with exit status 2, an interrupted run still writes what i
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from odometry_sim import small_recording
@@ -49,6 +51,9 @@ def test_map_writes_every_output(mapped, recording, capsys):
     table = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
     assert table[1:, TIMING_COLUMNS.index("registered")].all()  # every sweep after the first
     assert table[0, TIMING_COLUMNS.index("keyframe")] == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["sweeps"] == len(gt) and summary["failed_registrations"] == 0 and not summary["warnings"]
+    assert summary["stage_ms"]["registration"]["mean"] > 0 and len(summary["config_sha256"]) == 64
 
 
 def test_map_respects_max_frames_and_topic_options(recording, tmp_path, capsys):

@@ -14,7 +14,9 @@ from rugslam.geometry import rotation_angle, transform_points
 from rugslam.io.poses import read_tum
 from rugslam.pipeline import run_map
 from rugslam.slam.registration import AdaptiveThreshold, RegistrationSettings, Target
+from rugslam.slam.trajectory_check import implausible_motion
 from rugslam.slam.verification import CheckSettings, Verifier, aligned_fraction, is_degenerate, yaw_turn
+from rugslam.types import Trajectory
 
 
 def _room(seed: int = 0) -> np.ndarray:
@@ -116,3 +118,21 @@ def test_real_lidar_only_recording_with_defaults(shared_data, tmp_path):
     ref_length = np.linalg.norm(np.diff(reference.poses[:, :3, 3], axis=0), axis=1).sum()
     assert abs(length / ref_length - 1) < 0.02, (length, ref_length)
     assert run.failed_registrations == 0
+
+
+def test_a_jump_in_the_trajectory_is_called_implausible():
+    stamps = np.arange(10, dtype=np.int64) * 100_000_000
+    poses = np.tile(np.eye(4), (10, 1, 1))
+    poses[:, 0, 3] = np.arange(10) * 0.1  # 1 m/s
+    assert implausible_motion(Trajectory(stamps, poses), 20.0, 4.0) == []
+    poses[6:, 0, 3] += 5.0  # 50 m/s between sweeps 5 and 6
+    poses[8:, :3, :3] = yaw_turn(1.0)[:3, :3]  # 10 rad/s between 7 and 8
+    found = implausible_motion(Trajectory(stamps, poses), 20.0, 4.0)
+    assert len(found) == 2 and "after sweep 5" in found[0] and "after sweep 7" in found[1]
+
+
+def test_inspect_says_what_a_bag_without_imu_means(shared_data):
+    from rugslam.io.inspect import inspect_bag
+
+    text = inspect_bag(shared_data / "balm_lidar" / "bag").format()
+    assert "no IMU: `rugslam map` runs lidar-only odometry" in text

@@ -113,6 +113,11 @@ class BagSummary:
                 ("camera_info", s.camera_info),
             ):
                 lines.append(f"  {role:<12}{topic or '(none)'}")
+            if s.lidar is not None and s.imu is None:
+                lines += [
+                    "  no IMU: `rugslam map` runs lidar-only odometry (constant-velocity prediction,",
+                    "  no deskewing, no gravity direction: the map's z is the first sweep's)",
+                ]
         lines += ["", f"static transforms (/tf_static): {len(self.static_transforms)}"]
         if self.static_transforms:
             lines += _table(
