@@ -136,3 +136,18 @@ def test_inspect_says_what_a_bag_without_imu_means(shared_data):
 
     text = inspect_bag(shared_data / "balm_lidar" / "bag").format()
     assert "no IMU: `rugslam map` runs lidar-only odometry" in text
+
+
+def test_real_kitti_scans_match_plain_scan_to_scan(shared_data, tmp_path):
+    """Six real HDL-64E scans (no IMU, no time field) as a bag, mapped with defaults: each
+    scan-to-scan motion within 2 cm of small_gicp's own estimate (1.25 cm measured)."""
+    import sys
+
+    from conftest import REPO
+
+    sys.path.insert(0, str(REPO / "tools"))
+    from bench_real import kitti
+
+    found = kitti(shared_data, tmp_path)
+    assert found["pairs"] == 5 and found["max_cm"] < 2.0 and found["max_deg"] < 0.2
+    assert 0.5 < found["mean_step_m"] < 1.0  # the car drives about 0.7 m a scan
