@@ -130,6 +130,17 @@ def _map(args: argparse.Namespace) -> int:
     return 130 if run.interrupted else 0
 
 
+def _detect(args: argparse.Namespace) -> int:
+    from rugslam.config import load_config
+    from rugslam.objects.detection.detect_bag import detect_bag
+
+    _at_least("--max-frames", args.max_frames, 1)
+    cfg = load_config(args.config)
+    run = detect_bag(args.bag, args.output, cfg, args.lidar_topic, args.max_frames, progress=not args.quiet)
+    print(run.format())
+    return 0
+
+
 def _eval_traj(args: argparse.Namespace) -> int:
     from rugslam.eval.trajectory import evaluate
     from rugslam.io.poses import read_poses
@@ -286,6 +297,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lidar-topic", help="PointCloud2 topic (default: found by type)")
     p.add_argument("--imu-topic", help="Imu topic (default: found by type)")
     p.add_argument("--camera-topic", help="Image topic (default: found by type)")
+    p.add_argument("--max-frames", type=int, default=None, help="stop after this many sweeps")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+    p = _add(sub, "detect", _detect, "lidar object detection: every sweep's boxes into detections_lidar.csv")
+    p.add_argument("bag", help="ROS1 .bag, ROS2 bag folder (sqlite3 or mcap), or .mcap file")
+    p.add_argument("-o", "--output", required=True, help="output folder")
+    p.add_argument("--config", help="YAML file to overlay on the defaults (its detection: section)")
+    p.add_argument("--lidar-topic", help="PointCloud2 topic (default: found by type)")
     p.add_argument("--max-frames", type=int, default=None, help="stop after this many sweeps")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 

@@ -416,6 +416,56 @@ class TrackingConfig(Section):
         return entry if entry is not None else ClassTrackingConfig()
 
 
+class DetectionConfig(Section):
+    """Lidar object detection (rugslam.objects.detection.lidar): ground, clusters, a learned classifier.
+
+    Points are in the lidar frame (z roughly up). The ground is a local lower surface on an xy
+    grid; what stands above it is clustered on a voxel grid, boxed and classified.
+    """
+
+    ground_method: Literal["local", "patchwork"] = Field(
+        "local", description="ground segmentation: local lower surface (ours) or Patchwork++ (extra 'ground')"
+    )
+    ground_cell_m: float = Field(0.5, gt=0, description="m, xy cell of the ground grid")
+    ground_range_m: float = Field(
+        45.0, gt=0, description="m, half side of the ground grid around the sensor (farther: not ground)"
+    )
+    ground_max_slope_deg: float = Field(
+        30.0,
+        gt=0,
+        lt=90,
+        description="deg, steepest rise the ground surface may follow from cell to cell (30 measured best "
+        "on the simulator; larger also follows bushes and trunks up)",
+    )
+    ground_height_m: float = Field(
+        0.15, gt=0, description="m, points this close to the local ground surface are ground"
+    )
+    patchwork_sensor_height_m: float = Field(
+        1.05, gt=0, description="m, lidar height above the ground (Patchwork++ only)"
+    )
+    range_m: float = Field(40.0, gt=0, description="m, horizontal range within which objects are detected")
+    min_height_m: float = Field(
+        0.1, ge=0, description="m, points lower above the ground surface are not clustered"
+    )
+    max_height_m: float = Field(
+        2.5, gt=0, description="m, points higher above the ground surface (canopies) are not clustered"
+    )
+    voxel_m: float = Field(0.2, gt=0, description="m, voxel edge of the clustering grid")
+    min_points: int = Field(5, ge=1, description="points a cluster needs to be considered (count)")
+    max_footprint_m: float = Field(
+        4.0, gt=0, description="m, clusters with a longer box side are static clutter without classifying"
+    )
+    weights: str | None = Field(
+        None, description="cluster classifier weights (.pt beside its .json); null = the shipped ones"
+    )
+    min_score: float = Field(
+        0.5, ge=0, le=1, description="unitless (0..1), least classifier probability of a reported detection"
+    )
+    other_min_points: int = Field(
+        10, ge=1, description="points an unknown moving cluster needs to be reported as 'other' (count)"
+    )
+
+
 class MappingConfig(Section):
     """Clean static map: removal by tracks and by residual + free space, the delay buffer."""
 
@@ -475,6 +525,9 @@ class Config(Section):
     slam: SlamConfig = Field(default_factory=SlamConfig, description="LIO backbone: IMU, registration, graph")
     prediction: PredictionConfig = Field(
         default_factory=PredictionConfig, description="trajectory prediction (MANTRA + Kalman filter)"
+    )
+    detection: DetectionConfig = Field(
+        default_factory=DetectionConfig, description="lidar object detection: ground, clusters, classifier"
     )
     mapping: MappingConfig = Field(
         default_factory=MappingConfig, description="clean static map: dynamic-point removal, delay buffer"

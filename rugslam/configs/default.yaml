@@ -352,6 +352,38 @@ prediction:
   mirror_augment: true
   # min, wall-clock budget of both training stages
   max_train_minutes: 10.0
+# lidar object detection: ground, clusters, classifier
+detection:
+  # ground segmentation: local lower surface (ours) or Patchwork++ (extra 'ground')
+  ground_method: local
+  # m, xy cell of the ground grid
+  ground_cell_m: 0.5
+  # m, half side of the ground grid around the sensor (farther: not ground)
+  ground_range_m: 45.0
+  # deg, steepest rise the ground surface may follow from cell to cell (30 measured best on the simulator; larger also follows bushes and trunks up)
+  ground_max_slope_deg: 30.0
+  # m, points this close to the local ground surface are ground
+  ground_height_m: 0.15
+  # m, lidar height above the ground (Patchwork++ only)
+  patchwork_sensor_height_m: 1.05
+  # m, horizontal range within which objects are detected
+  range_m: 40.0
+  # m, points lower above the ground surface are not clustered
+  min_height_m: 0.1
+  # m, points higher above the ground surface (canopies) are not clustered
+  max_height_m: 2.5
+  # m, voxel edge of the clustering grid
+  voxel_m: 0.2
+  # points a cluster needs to be considered (count)
+  min_points: 5
+  # m, clusters with a longer box side are static clutter without classifying
+  max_footprint_m: 4.0
+  # cluster classifier weights (.pt beside its .json); null = the shipped ones
+  weights: null
+  # unitless (0..1), least classifier probability of a reported detection
+  min_score: 0.5
+  # points an unknown moving cluster needs to be reported as 'other' (count)
+  other_min_points: 10
 # clean static map: dynamic-point removal, delay buffer
 mapping:
   # remove dynamic points from static_map.pcd (bool; false = raw only)

@@ -1,0 +1,115 @@
+"""`rugslam detect BAG -o OUT`: lidar detections of every sweep of a bag into OUT/detections_lidar.csv.
+
+Columns: ``stamp_ns,frame,class,score,x,y,z,length,width,height,yaw`` — the sweep's header
+stamp (its start), its 0-based index in the bag, ``person`` / ``trolley`` (``other`` once the
+static map decides movers, see rugslam.objects.detection.lidar), the classifier probability,
+and the box in the lidar frame (m, rad). Sweeps are used as recorded: without odometry
+there is no motion to deskew them with (at walking speeds the distortion is centimetres).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from rugslam.config import Config
+from rugslam.errors import BagError
+from rugslam.types import Detection, Sweep
+
+log = logging.getLogger(__name__)
+
+CSV_HEADER = "stamp_ns,frame,class,score,x,y,z,length,width,height,yaw"
+
+
+@dataclass
+class DetectRun:
+    """What `rugslam detect` did."""
+
+    output: Path
+    sweeps: int = 0
+    detections: int = 0
+    empty_sweeps: int = 0
+    wall_s: float = 0.0
+
+    def format(self) -> str:
+        rate = self.sweeps / self.wall_s if self.wall_s > 0 else 0.0
+        return (
+            f"detected {self.detections} objects in {self.sweeps} sweeps ({rate:.1f} sweeps/s), "
+            f"{self.empty_sweeps} sweeps without points; wrote {self.output / 'detections_lidar.csv'}"
+        )
+
+
+def iter_bag_sweeps(bag_path: str | Path, lidar_topic: str | None = None) -> Iterator[Sweep]:
+    """Every sweep of a bag's lidar topic (found by type unless given), in stamp order."""
+    from rugslam.io.bag_reader import open_bag
+    from rugslam.io.frames import find_topics, iter_frames
+
+    with open_bag(bag_path) as bag:
+        topic = find_topics(bag, lidar_topic).lidar
+        if topic is None:
+            raise BagError(f"{bag_path}: no lidar topic (sensor_msgs/PointCloud2) in the bag")
+        for frame in iter_frames(bag, topic, None):
+            yield frame.sweep
+
+
+def csv_rows(frame: int, detections: list[Detection]) -> list[str]:
+    """CSV lines (no header) of one sweep's detections."""
+    from rugslam.objects.detection.lidar import CLASS_OF_ID
+
+    rows = []
+    for d in detections:
+        c, s = d.box.center, d.box.size
+        rows.append(
+            f"{d.stamp_ns},{frame},{CLASS_OF_ID[d.class_id]},{d.score:.4f},{c[0]:.3f},{c[1]:.3f},{c[2]:.3f},"
+            f"{s[0]:.3f},{s[1]:.3f},{s[2]:.3f},{d.box.yaw:.4f}"
+        )
+    return rows
+
+
+def detect_bag(
+    bag_path: str | Path,
+    output: str | Path,
+    cfg: Config | None = None,
+    lidar_topic: str | None = None,
+    max_frames: int | None = None,
+    progress: bool = False,
+) -> DetectRun:
+    """Detect objects in every sweep of ``bag_path``; write OUT/detections_lidar.csv atomically."""
+    from tqdm import tqdm
+
+    from rugslam.io.files import atomic_write_text
+    from rugslam.io.output_set import check_output_dir
+    from rugslam.objects.detection.lidar import LidarDetector
+
+    cfg = cfg or Config()
+    out = check_output_dir(output)
+    detector = LidarDetector(cfg.detection)  # a bad weights file fails here, before the bag is read
+    run = DetectRun(out)
+    rows = [CSV_HEADER]
+    started = time.perf_counter()
+    bar = tqdm(total=max_frames, unit="sweep", desc="detect", disable=not progress)
+    try:
+        for index, sweep in enumerate(iter_bag_sweeps(bag_path, lidar_topic or cfg.io.lidar_topic)):
+            if max_frames is not None and index >= max_frames:
+                break
+            run.sweeps += 1
+            bar.update(1)
+            if len(sweep) == 0:
+                run.empty_sweeps += 1
+                if run.empty_sweeps == 1:
+                    log.warning("%s: sweep %d has no valid point (further ones counted)", bag_path, index)
+                continue
+            found = detector.detect(sweep.xyz, sweep.stamp_ns)
+            run.detections += len(found)
+            rows += csv_rows(index, found)
+    finally:
+        bar.close()
+    run.wall_s = time.perf_counter() - started
+    if run.sweeps == 0:
+        raise BagError(f"{bag_path}: the lidar topic has no sweep")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "detections_lidar.csv", "\n".join(rows) + "\n")
+    return run

@@ -1,0 +1,251 @@
+"""Ground segmentation of one lidar sweep on rugged terrain: slopes, ditches and bumps.
+
+:class:`LocalGround` (the default) works on an xy grid around the sensor. Each cell keeps its
+lowest point; the ground surface is the largest surface below those lowest points that
+rises at most ``tan(max_slope)`` per metre between cells (a slope-bounded lower envelope,
+the grey-scale erosion of the lowest-point grid by a cone, computed by relaxing the eight
+neighbours a few times). A canopy, bush or rock top seen without the ground below it lies
+far above what its neighbours allow and is cut down to the envelope; a slope, bump or
+ditch that stays within the bound is followed exactly, so no plane is assumed anywhere.
+Within a cell the surface is a plane fitted to the points near the envelope (least squares
+from per-cell sums, all cells at once), so steep cells keep a tight height threshold.
+
+:class:`PatchworkGround` wraps Patchwork++ (Lee, Lim, Myung, RA-L 2022; the optional
+``pypatchworkpp`` package, extra ``ground``) behind the same interface, the baseline of
+``tools/bench_detection.py``. Both give every point its height above the local ground, which
+clustering uses to drop low clutter and canopies.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import maximum_filter, minimum_filter
+
+from rugslam.config import DetectionConfig
+from rugslam.errors import RugslamError
+
+#: Relaxation rounds of the lower envelope: the surface under a canopy-only patch is filled
+#: from ground up to this many cells away (8 cells of 0.5 m: patches 8 m across).
+ENVELOPE_ROUNDS = 8
+#: Least points a cell's plane fit needs; fewer keep the envelope height with the slope allowance.
+MIN_PLANE_POINTS = 4
+#: Window (cells) of the opening that follows slopes steeper than the envelope's bound.
+OPENING_CELLS = 5
+#: m/m, the bound (60 deg) that keeps the opening from following up wide canopies.
+STEEP_SLOPE = float(np.tan(np.radians(45.0)))
+
+
+@dataclass
+class GroundResult:
+    """Per point of a sweep: ground or not, and the height above the local ground surface."""
+
+    ground: np.ndarray  # (N,) bool
+    height: np.ndarray  # (N,) float64 m above the ground surface; +inf outside the grid
+
+
+class GroundError(RugslamError):
+    """A ground segmentation method is not available."""
+
+
+@dataclass
+class Grid:
+    """A square xy grid of ``n`` x ``n`` cells of ``cell_m`` centred on the sensor."""
+
+    cell_m: float
+    n: int
+
+    @staticmethod
+    def around(range_m: float, cell_m: float) -> Grid:
+        return Grid(cell_m, int(np.ceil(2 * range_m / cell_m)))
+
+    def locate(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per point (N, 2) m: flat cell (N,), on the grid (N,) bool, offset from the cell centre (N, 2) m."""
+        q = np.floor(xy * (1.0 / self.cell_m))
+        offset = xy - (q + 0.5) * self.cell_m
+        ij = q.astype(np.int64) + self.n // 2
+        # one unsigned comparison per axis tests 0 <= i < n
+        inside = (ij[:, 0].astype(np.uint64) < self.n) & (ij[:, 1].astype(np.uint64) < self.n)
+        return np.where(inside, ij[:, 0] * self.n + ij[:, 1], 0), inside, offset
+
+
+def lower_envelope(
+    zmin: np.ndarray, cell_m: float, max_slope: float, rounds: int = ENVELOPE_ROUNDS
+) -> np.ndarray:
+    """The largest surface S <= zmin that rises at most ``max_slope`` (m/m) between neighbour cells.
+
+    ``zmin`` is (n, n) with +inf for empty cells; S(c) = min over cells d within ``rounds``
+    steps of zmin(d) + max_slope * (chamfer distance c-d). Empty cells farther than that stay +inf.
+    """
+    s = zmin.copy()
+    step = max_slope * cell_m
+    diag = step * np.sqrt(2.0)
+    for _ in range(rounds):
+        prev = s
+        s = s.copy()
+        # the four axis neighbours, then the four diagonal ones; slices avoid np.roll's copies
+        np.minimum(s[1:, :], prev[:-1, :] + step, out=s[1:, :])
+        np.minimum(s[:-1, :], prev[1:, :] + step, out=s[:-1, :])
+        np.minimum(s[:, 1:], prev[:, :-1] + step, out=s[:, 1:])
+        np.minimum(s[:, :-1], prev[:, 1:] + step, out=s[:, :-1])
+        np.minimum(s[1:, 1:], prev[:-1, :-1] + diag, out=s[1:, 1:])
+        np.minimum(s[:-1, :-1], prev[1:, 1:] + diag, out=s[:-1, :-1])
+        np.minimum(s[1:, :-1], prev[:-1, 1:] + diag, out=s[1:, :-1])
+        np.minimum(s[:-1, 1:], prev[1:, :-1] + diag, out=s[:-1, 1:])
+    return s
+
+
+def opening(zmin: np.ndarray, size: int) -> np.ndarray:
+    """Grey-scale opening (erosion then dilation, flat ``size`` x ``size`` window) of a grid with
+    +inf holes: ramps of any slope survive it, protrusions narrower than the window do not.
+    Cells whose window holds no point are +inf."""
+    eroded = minimum_filter(zmin, size=size, mode="constant", cval=np.inf)
+    eroded[np.isinf(eroded)] = -np.inf  # holes must not win the dilation
+    out = maximum_filter(eroded, size=size, mode="constant", cval=-np.inf)
+    out[np.isinf(out)] = np.inf
+    return np.minimum(out, zmin)
+
+
+def ground_surface(zmin: np.ndarray, cell_m: float, max_slope: float) -> np.ndarray:
+    """The ground under a lowest-point grid (n, n) (+inf holes): the slope-bounded envelope, raised
+    to the grid's opening where that stays below the envelope of a steep bound.
+
+    The envelope cuts canopies and bushes but lags behind long slopes steeper than its bound;
+    the opening follows those (a ramp of any slope survives it) while still dropping anything
+    narrower than its window; the steep envelope stops the opening from keeping wide canopies.
+    """
+    env = lower_envelope(zmin, cell_m, max_slope)
+    steep = lower_envelope(zmin, cell_m, STEEP_SLOPE)
+    return np.maximum(env, np.minimum(opening(zmin, OPENING_CELLS), steep))
+
+
+def _cell_planes(
+    cell: np.ndarray, offset: np.ndarray, z: np.ndarray, n_cells: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares planes z = a + b dx + c dy per cell, (dx, dy) = ``offset`` from the cell centre.
+
+    Returns (n_cells, 3) coefficients and the (n_cells,) bool mask of cells that got a plane.
+    """
+    dx, dy = offset[:, 0], offset[:, 1]
+    weights = (None, dx, dy, dx * dx, dx * dy, dy * dy, z, dx * z, dy * z)
+    n, sx, sy, sxx, sxy, syy, sz, sxz, syz = (np.bincount(cell, w, n_cells) for w in weights)
+    ok = np.flatnonzero(n >= MIN_PLANE_POINTS)
+    n, sx, sy, sxx, sxy, syy = n[ok], sx[ok], sy[ok], sxx[ok], sxy[ok], syy[ok]
+    # a small ridge on the tilt keeps cells whose points lie on one line solvable (and flat)
+    ridge = 1e-3 * n
+    A = np.stack([n, sx, sy, sx, sxx + ridge, sxy, sy, sxy, syy + ridge], -1).reshape(-1, 3, 3)
+    b = np.stack([sz[ok], sxz[ok], syz[ok]], -1)[..., None]
+    coef = np.zeros((n_cells, 3))
+    coef[ok] = np.linalg.solve(A, b)[..., 0]
+    has = np.zeros(n_cells, bool)
+    has[ok] = True
+    return coef, has
+
+
+def ground_from_surface(
+    z: np.ndarray, cell: np.ndarray, offset: np.ndarray, zmin: np.ndarray, grid: Grid, max_slope: float,
+    ground_height_m: float,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Ground mask and height above the surface of points on the grid (see the module doc).
+
+    ``z`` (M,) m, ``cell`` (M,) their cells, ``offset`` (M, 2) m from the cell centres, ``zmin``
+    the lowest-point grid.
+    """
+    env = ground_surface(zmin.reshape(grid.n, grid.n), grid.cell_m, max_slope).ravel()
+    base = env[cell]
+    # plane seeds: points within what the cell's own slope allows above its envelope
+    rise = max_slope * grid.cell_m
+    seed = np.flatnonzero(z - base <= ground_height_m + rise * np.sqrt(2.0))
+    coef, has = _cell_planes(cell[seed], offset[seed], z[seed], grid.n * grid.n)
+    c = coef[cell]
+    plane = c[:, 0] + c[:, 1] * offset[:, 0] + c[:, 2] * offset[:, 1]
+    # a plane is only trusted near the envelope (a cell of bush tops and ground fits too high)
+    use_plane = has[cell] & (np.abs(plane - base) <= rise)
+    height = z - np.where(use_plane, np.maximum(plane, base - ground_height_m), base)
+    return height <= ground_height_m, height
+
+
+def lowest_points(z: np.ndarray, cell: np.ndarray, n_cells: int) -> np.ndarray:
+    """(n_cells,) lowest z per cell, +inf where a cell has no point."""
+    zmin = np.full(n_cells, np.inf)
+    np.minimum.at(zmin, cell, z)
+    return zmin
+
+
+def _on_grid(
+    xyz: np.ndarray,
+    grid: Grid,
+    surface: Callable[..., tuple[np.ndarray, np.ndarray]],
+) -> GroundResult:
+    """``surface(index, z, cell, offset) -> (ground, height)`` on the grid's points; others are not ground."""
+    xyz = np.asarray(xyz, np.float64).reshape(-1, 3)
+    cell, inside, offset = grid.locate(xyz[:, :2])
+    idx = np.flatnonzero(inside)
+    ground = np.zeros(len(xyz), bool)
+    height = np.full(len(xyz), np.inf)
+    ground[idx], height[idx] = surface(idx, xyz[idx, 2], cell[idx], offset[idx])
+    return GroundResult(ground, height)
+
+
+class LocalGround:
+    """The slope-bounded local lower surface (see the module doc); ``segment(xyz)`` per sweep."""
+
+    def __init__(self, cfg: DetectionConfig | None = None) -> None:
+        cfg = cfg or DetectionConfig()
+        self.grid = Grid.around(cfg.ground_range_m, cfg.ground_cell_m)
+        self.max_slope = float(np.tan(np.radians(cfg.ground_max_slope_deg)))
+        self.ground_height_m = cfg.ground_height_m
+
+    def segment(self, xyz: np.ndarray) -> GroundResult:
+        """Ground mask and heights above the ground of points (N, 3) m in the sensor frame."""
+
+        def surface(_, z: np.ndarray, cell: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            zmin = lowest_points(z, cell, self.grid.n * self.grid.n)
+            return ground_from_surface(z, cell, offset, zmin, self.grid, self.max_slope, self.ground_height_m)
+
+        return _on_grid(xyz, self.grid, surface)
+
+
+class PatchworkGround:
+    """Patchwork++ ground points; heights above a surface built from its ground points alone."""
+
+    def __init__(self, cfg: DetectionConfig | None = None) -> None:
+        cfg = cfg or DetectionConfig()
+        try:
+            import pypatchworkpp
+        except ImportError:
+            raise GroundError(
+                "ground_method 'patchwork' needs pypatchworkpp: pip install 'rugslam[ground]'"
+            ) from None
+        params = pypatchworkpp.Parameters()
+        params.sensor_height = cfg.patchwork_sensor_height_m
+        params.max_range = float(cfg.ground_range_m) * np.sqrt(2.0)
+        params.verbose = False
+        self._pwpp = pypatchworkpp.patchworkpp(params)
+        self.grid = Grid.around(cfg.ground_range_m, cfg.ground_cell_m)
+        self.max_slope = float(np.tan(np.radians(cfg.ground_max_slope_deg)))
+        self.ground_height_m = cfg.ground_height_m
+
+    def segment(self, xyz: np.ndarray) -> GroundResult:
+        """Patchwork++'s ground mask; heights above the envelope of its ground points' lowest per cell."""
+        xyz = np.asarray(xyz, np.float64).reshape(-1, 3)
+        # Patchwork++ reads x y z intensity; it leaves points outside its range rings unlabelled
+        self._pwpp.estimateGround(np.column_stack([xyz, np.zeros(len(xyz))]))
+        is_ground = np.zeros(len(xyz), bool)
+        is_ground[np.asarray(self._pwpp.getGroundIndices(), np.int64)] = True
+        n_cells = self.grid.n * self.grid.n
+
+        def surface(idx: np.ndarray, z: np.ndarray, cell: np.ndarray, _) -> tuple[np.ndarray, np.ndarray]:
+            mine = is_ground[idx]
+            zmin = lowest_points(z[mine], cell[mine], n_cells)
+            env = lower_envelope(zmin.reshape(self.grid.n, self.grid.n), self.grid.cell_m, self.max_slope)
+            return mine, z - env.ravel()[cell]
+
+        return _on_grid(xyz, self.grid, surface)
+
+
+def make_ground(cfg: DetectionConfig) -> LocalGround | PatchworkGround:
+    """The ground segmentation ``cfg.ground_method`` names."""
+    return PatchworkGround(cfg) if cfg.ground_method == "patchwork" else LocalGround(cfg)

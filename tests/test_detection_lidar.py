@@ -1,0 +1,126 @@
+"""The lidar detector on a tiny simulated bag: shipped weights, a person, `rugslam detect`, bad weights."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+from sim_helpers import tiny_scenario
+
+from rugslam.cli import main
+from rugslam.config import DetectionConfig
+from rugslam.geometry import transform_boxes
+from rugslam.objects.detection.classifier import (
+    CLASS_NAMES,
+    DEFAULT_WEIGHTS,
+    ClassifierWeightsError,
+    load_classifier,
+    meta_path,
+)
+from rugslam.objects.detection.detect_bag import CSV_HEADER
+from rugslam.objects.detection.lidar import OTHER_CLASS_ID, LidarDetector, SweepClusters, other_detections
+from rugslam.objects.detection.sim_sweeps import iter_labelled_sweeps
+from rugslam.objects.detection.sim_truth import read_truth
+from rugslam.sim.record import record
+from rugslam.types import SemanticClass
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    out = tmp_path_factory.mktemp("det") / "sim"
+    record(tiny_scenario(seed=3, duration_s=0.3, camera=False), out, progress=False)
+    return out
+
+
+@pytest.fixture(scope="module")
+def detector():
+    return LidarDetector(DetectionConfig())
+
+
+def test_shipped_weights_load():
+    clf = load_classifier()
+    assert clf.class_names == CLASS_NAMES
+    assert DEFAULT_WEIGHTS.stat().st_size < 300_000  # small enough to ship
+    assert set(clf.size_prior) == {"person", "trolley"}
+    probs = clf.predict_proba(np.zeros((2, len(clf.mean))))
+    assert probs.shape == (2, 3) and np.allclose(probs.sum(axis=1), 1.0)
+
+
+def test_a_simulated_person_is_detected_as_a_person(recording, detector):
+    truth = read_truth(recording / "ground_truth")
+    sweep = next(iter_labelled_sweeps(recording))
+    found = detector.detect_clusters(sweep.xyz)
+    # the cluster holding most of the followed pedestrian's (actor 1, about 5 m ahead) points
+    on_person = (sweep.instance == 1) & (found.labels >= 0)
+    assert on_person.sum() > 50
+    cluster = np.bincount(found.labels[on_person]).argmax()
+    assert np.argmax(found.probs[cluster]) == CLASS_NAMES.index("person")
+    assert found.probs[cluster, 0] > 0.5
+    # and detect() reports it as a PERSON box centred within 0.3 m of the true box (lidar frame)
+    objects = truth.objects.select((truth.objects.frame == 0) & (truth.objects.ids == 1))
+    true_box = transform_boxes(objects.boxes, np.linalg.inv(truth.T_map_lidar[0]))[0]
+    people = [d for d in detector.detect(sweep.xyz, sweep.stamp_ns) if d.class_id == SemanticClass.PERSON]
+    dist = [np.hypot(*(d.box.center[:2] - true_box[:2])) for d in people]
+    assert dist and min(dist) < 0.3, dist
+    best = people[int(np.argmin(dist))]
+    assert 0.5 <= best.score <= 1.0 and best.stamp_ns == sweep.stamp_ns
+
+
+def test_rugslam_detect_writes_the_csv(recording, tmp_path, capsys):
+    out = tmp_path / "det"
+    assert main(["detect", str(recording / "bag"), "-o", str(out), "-q"]) == 0
+    text = (out / "detections_lidar.csv").read_text()
+    assert text.splitlines()[0] == CSV_HEADER == "stamp_ns,frame,class,score,x,y,z,length,width,height,yaw"
+    rows = list(csv.DictReader(text.splitlines()))
+    assert rows, "the followed pedestrian at least"
+    assert {r["class"] for r in rows} <= {"person", "trolley", "other"}
+    assert {int(r["frame"]) for r in rows} <= {0, 1, 2}
+    assert all(0.0 <= float(r["score"]) <= 1.0 for r in rows)
+    assert "detected" in capsys.readouterr().out
+
+
+def test_rugslam_detect_bad_bag_is_one_line(tmp_path, capsys):
+    assert main(["detect", str(tmp_path / "missing"), "-o", str(tmp_path / "o"), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("rugslam: error:") and "\n" not in err
+
+
+def _corrupt_weights(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"this is not a torch file")
+    meta_path(bad).write_text(meta_path(DEFAULT_WEIGHTS).read_text())
+    return bad
+
+
+def test_corrupt_or_missing_weights_are_one_clear_error(tmp_path):
+    with pytest.raises(ClassifierWeightsError, match="not a readable weights file"):
+        load_classifier(_corrupt_weights(tmp_path))
+    with pytest.raises(ClassifierWeightsError, match="not found"):
+        load_classifier(tmp_path / "nothing.pt")
+    meta = tmp_path / "m.pt"
+    meta.write_bytes(DEFAULT_WEIGHTS.read_bytes())
+    meta_path(meta).write_text("{not json")
+    with pytest.raises(ClassifierWeightsError, match="malformed"):
+        load_classifier(meta)
+
+
+def test_rugslam_detect_with_corrupt_weights_exits_2_before_reading(recording, tmp_path, capsys):
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(f"detection:\n  weights: {_corrupt_weights(tmp_path)}\n")
+    rc = main(["detect", str(recording / "bag"), "-o", str(tmp_path / "o"), "--config", str(cfg), "-q"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.count("\n") == 0 and "weights" in err
+    assert not (tmp_path / "o" / "detections_lidar.csv").exists()
+
+
+def test_other_detections_only_for_unknown_movers():
+    boxes = np.array(
+        [[5.0, 0, 0.5, 0, 1.0, 0.5, 1.0], [8.0, 0, 0.9, 0, 0.6, 0.35, 1.7], [9.0, 1, 0.5, 0, 1, 1, 1]]
+    )
+    probs = np.array([[0.1, 0.1, 0.8], [0.9, 0.05, 0.05], [0.2, 0.1, 0.7]])
+    found = SweepClusters(boxes, probs, np.array([40, 40, 3]), np.zeros(0, np.int64))
+    out = other_detections(7, found, np.array([True, True, True]), min_points=10)
+    assert [d.class_id for d in out] == [OTHER_CLASS_ID]  # the person is not repeated, 3 points too few
+    assert out[0].box.center[0] == 5.0 and 0.5 <= out[0].score <= 1.0 and out[0].stamp_ns == 7
+    assert other_detections(7, found, np.zeros(3, bool)) == []

@@ -1,0 +1,185 @@
+"""Lidar detection benchmark on the simulator's test scenarios (sim00..sim02; trained on sim03..sim07).
+
+Per scenario and class: AP and recall at 0.5 m bird's-eye-view centre distance and at 3D IoU
+0.25; false positives per sweep at the configured score threshold; ground segmentation
+precision / recall (ground = terrain class 72) for ours and Patchwork++, overall and where
+the terrain is steeper than 20 deg; CPU ms per sweep of the detector (bag decoding excluded).
+
+Truth: ground_truth/objects.csv, boxes moved from ``map`` into the lidar frame at each sweep
+start with lidar_poses_tum.txt. An actor with at least 5 lidar points within 40 m must be
+found; any other actor is "don't care". Ground is scored on points within 40 m.
+
+    python tools/bench_detection.py                         # 30 s recordings in out/det
+    python tools/bench_detection.py --work out/det/full     # full length (simulated if missing)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from rugslam.config import DetectionConfig
+from rugslam.eval.detection import DetectionScore
+from rugslam.geometry import transform_boxes
+from rugslam.objects.detection.ground import LocalGround, PatchworkGround
+from rugslam.objects.detection.lidar import CLASS_NAMES, LidarDetector
+from rugslam.objects.detection.sim_sweeps import RecordingTerrain, iter_labelled_sweeps
+from rugslam.objects.detection.sim_truth import read_truth
+from rugslam.types import SemanticClass
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from train_cluster_classifier import ensure_recording  # noqa: E402
+
+TEST_SCENARIOS = ("sim00", "sim01", "sim02")
+CLASSES = {"person": int(SemanticClass.PERSON), "trolley": int(SemanticClass.TROLLEY)}
+CRITERIA = ("bev:0.5", "iou:0.25")
+MIN_POINTS, MAX_RANGE_M, STEEP_DEG = 5, 40.0, 20.0
+#: Scores below this are dropped before AP (the curve's tail); FP/sweep uses cfg.min_score.
+AP_MIN_SCORE = 0.05
+
+
+class GroundScore:
+    """Ground-point confusion counts, overall and on steep terrain."""
+
+    def __init__(self) -> None:
+        self.counts = np.zeros((2, 3))  # [all, steep] x [tp, fp, fn]
+        self.cpu_s: list[float] = []
+
+    def add(self, pred: np.ndarray, truth: np.ndarray, steep: np.ndarray) -> None:
+        for row, m in enumerate((np.ones_like(steep), steep)):
+            p, t = pred[m], truth[m]
+            self.counts[row] += [np.sum(p & t), np.sum(p & ~t), np.sum(~p & t)]
+
+    def pr(self, row: int) -> tuple[float, float]:
+        tp, fp, fn = self.counts[row]
+        return tp / max(tp + fp, 1), tp / max(tp + fn, 1)
+
+
+def truth_in_lidar(truth, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Boxes (G, 7) in the lidar frame at sweep ``index``, their classes and must-find mask."""
+    objects = truth.objects.select(truth.objects.frame == index)
+    boxes = transform_boxes(objects.boxes, np.linalg.inv(truth.T_map_lidar[index]))
+    rng = np.hypot(boxes[:, 0], boxes[:, 1])
+    return boxes, objects.classes, (objects.lidar_points >= MIN_POINTS) & (rng <= MAX_RANGE_M)
+
+
+def bench_scenario(recording: Path, cfg: DetectionConfig, ground_every: int, log) -> dict:
+    detector = LidarDetector(cfg)
+    grounds = {"rugslam local": LocalGround(cfg), "Patchwork++": PatchworkGround(cfg)}
+    truth = read_truth(recording / "ground_truth")
+    terrain = RecordingTerrain(recording)
+    scores = {(c, k): DetectionScore(k) for c in CLASSES for k in CRITERIA}
+    ground_scores = {k: GroundScore() for k in grounds}
+    cpu_ms, wall_ms, false_pos, sweeps = [], [], 0, 0
+    for s in iter_labelled_sweeps(recording):
+        t0, w0 = time.process_time(), time.perf_counter()
+        found = detector.detect_clusters(s.xyz)
+        cpu_ms.append(1000 * (time.process_time() - t0))
+        wall_ms.append(1000 * (time.perf_counter() - w0))
+        sweeps += 1
+        gt, gt_cls, must = truth_in_lidar(truth, s.index)
+        cls = np.argmax(found.probs, axis=1)
+        for name, sem in CLASSES.items():
+            k = CLASS_NAMES.index(name)
+            keep = (cls == k) & (found.probs[:, k] >= AP_MIN_SCORE)
+            mine = gt_cls == sem
+            for crit in CRITERIA:
+                tp = scores[(name, crit)].add(found.boxes[keep], found.probs[keep, k], gt[mine], must[mine])
+                if crit == "bev:0.5":
+                    # a false positive: at the reporting threshold, on no actor of its class at all
+                    det = found.boxes[keep]
+                    reported = found.probs[keep, k] >= cfg.min_score
+                    d = np.linalg.norm(det[:, None, :2] - gt[mine][None, :, :2], axis=-1)
+                    on_any = (d <= 0.5).any(axis=1) if mine.any() else np.zeros(len(det), bool)
+                    false_pos += int(np.sum(reported & ~tp & ~on_any))
+        if s.index % ground_every == 0:
+            near = np.hypot(s.xyz[:, 0], s.xyz[:, 1]) <= MAX_RANGE_M
+            _, slope = terrain.truth(s.index, s.xyz[near])
+            is_ground = s.semantic[near] == int(SemanticClass.TERRAIN)
+            for name, method in grounds.items():
+                t0 = time.process_time()
+                pred = method.segment(s.xyz).ground[near]
+                ground_scores[name].cpu_s.append(time.process_time() - t0)
+                ground_scores[name].add(pred, is_ground, slope > STEEP_DEG)
+        if sweeps % 100 == 0:
+            log(f"{recording.name}: {sweeps} sweeps")
+    out = {"sweeps": sweeps, "fp_per_sweep": false_pos / max(sweeps, 1)}
+    out["cpu_ms_median"], out["cpu_ms_mean"] = float(np.median(cpu_ms)), float(np.mean(cpu_ms))
+    out["wall_ms_median"] = float(np.median(wall_ms))
+    for (name, crit), sc in scores.items():
+        out[f"{name} {crit}"] = {"ap": sc.ap(), "recall": sc.recall(cfg.min_score), "positives": sc.positives}
+    for name, g in ground_scores.items():
+        (p, r), (ps, rs) = g.pr(0), g.pr(1)
+        out[f"ground {name}"] = {"precision": p, "recall": r, "steep_precision": ps, "steep_recall": rs,
+                                 "cpu_ms": 1000 * float(np.median(g.cpu_s))}  # fmt: skip
+    return out
+
+
+def tables(results: dict[str, dict]) -> str:
+    lines = [
+        "| scenario | sweeps | class | AP @0.5 m | recall @0.5 m | AP @IoU 0.25 | recall @IoU 0.25 | objects "
+        "| FP/sweep | CPU ms/sweep |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for scen, r in results.items():
+        for name in CLASSES:
+            a, b = r[f"{name} bev:0.5"], r[f"{name} iou:0.25"]
+            lines.append(
+                f"| {scen} | {r['sweeps']} | {name} | {a['ap']:.3f} | {a['recall']:.3f} | {b['ap']:.3f} "
+                f"| {b['recall']:.3f} | {a['positives']} | {r['fp_per_sweep']:.3f} "
+                f"| {r['cpu_ms_median']:.1f} |"
+            )
+    lines += [
+        "",
+        "| scenario | ground method | precision | recall | precision > 20 deg | recall > 20 deg | CPU ms |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for scen, r in results.items():
+        for key in (k for k in r if k.startswith("ground ")):
+            g = r[key]
+            lines.append(
+                f"| {scen} | {key[7:]} | {g['precision']:.3f} | {g['recall']:.3f} "
+                f"| {g['steep_precision']:.3f} | {g['steep_recall']:.3f} | {g['cpu_ms']:.1f} |"
+            )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--work", default="out/det", help="folder of the test recordings (simulated if missing)"
+    )
+    parser.add_argument(
+        "--duration", type=float, default=None, help="s to simulate when missing (default: full)"
+    )
+    parser.add_argument("--scenarios", nargs="+", default=list(TEST_SCENARIOS))
+    parser.add_argument("--ground-every", type=int, default=10, help="score the ground on every n-th sweep")
+    parser.add_argument("--json", default=None, help="write the numbers as JSON here")
+    args = parser.parse_args(argv)
+
+    import torch
+
+    torch.set_num_threads(1)
+
+    def log(msg: str) -> None:
+        print(msg, file=sys.stderr, flush=True)
+
+    cfg = DetectionConfig()
+    results = {}
+    for scen in args.scenarios:
+        recording = ensure_recording(Path(args.work), scen, args.duration)
+        results[scen] = bench_scenario(recording, cfg, args.ground_every, log)
+        log(json.dumps(results[scen]))
+    print(tables(results))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
