@@ -101,6 +101,7 @@ class Target:
     def __init__(self, points: np.ndarray, settings: RegistrationSettings, downsample: bool = True):
         self.settings = settings
         self.cloud, self.tree = _preprocess(points, settings, downsample)
+        self._xyz: np.ndarray | None = None
         self.voxels: small_gicp.GaussianVoxelMap | None = None
         if settings.method == "vgicp":
             self.voxels = small_gicp.GaussianVoxelMap(settings.vgicp_voxel_m)
@@ -108,6 +109,13 @@ class Target:
 
     def __len__(self) -> int:
         return int(self.cloud.size())
+
+    @property
+    def xyz(self) -> np.ndarray:
+        """(N, 3) the prepared points (m), read once from small_gicp."""
+        if self._xyz is None:
+            self._xyz = np.asarray(self.cloud.points())[:, :3].copy()
+        return self._xyz
 
 
 def _preprocess(

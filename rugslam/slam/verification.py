@@ -5,11 +5,12 @@ threshold it was run with, and an adaptive threshold that has grown to tens of m
 every point an inlier. Each registration is judged instead by:
 
 - the **aligned fraction**: the share of the sweep's points that lie within a fixed, tight
-  ``check_distance_m`` of a map point after registration. A wrong minimum leaves much of the
-  sweep in the air: on the real lidar-only set a right one scores 0.93-0.99, a wrong one 0.46;
-  in the simulated forest (leaves are noisy) right ones score 0.66-0.85. So the bar is relative:
-  ``aligned_drop`` times the median of the last passing sweeps, and at least
-  ``min_aligned_fraction``;
+  ``check_distance_m`` of the map's local surface (point-to-plane, so a sparse lidar's points
+  between the map's rings count) after registration. A wrong minimum leaves much of the sweep
+  in the air: right ones score 0.97-1.0 on the real lidar-only set, 0.88-0.95 on a simulated
+  16-beam lidar and 0.70-0.80 in the simulated forest (leaves are noisy), while the ground
+  stays on its plane under a wrong yaw. So the bar is relative: ``aligned_drop`` times the
+  median of the last passing sweeps, and at least ``min_aligned_fraction``;
 - **agreement with the IMU**, when there is one: the registered rotation since the previous
   sweep may differ from the IMU's by at most ``max_imu_disagreement_rad`` (the gyro is right
   to a fraction of a degree over 0.1 s; lidar wrong minima are off by tens);
@@ -100,13 +101,35 @@ class Outcome:
         return self.verified.registration if self.ok and self.verified is not None else None
 
 
+#: points of a sweep the check looks at (evenly spread over the sweep), neighbours per local plane
+CHECK_POINTS = 2000
+PLANE_NEIGHBORS = 6
+
+
 def aligned_fraction(points: np.ndarray, T: np.ndarray, target: Target, distance_m: float) -> float:
-    """Share (0..1) of ``points`` (source frame) within ``distance_m`` of a target point after ``T``."""
+    """Share (0..1) of ``points`` (source frame) that lie on the target's surface after ``T``.
+
+    A point is on the surface when it is within ``distance_m`` of the plane through its nearest
+    target points, and its nearest target point is within ``4 distance_m`` (a plane is only
+    local). Point-to-plane, not point-to-point: a sparse lidar's new sweep falls between the
+    map's scan rings, far from any map point but on the same ground.
+    """
     if len(points) == 0:
         return 0.0
-    moved = np.ascontiguousarray(transform_points(T, points))
-    _, sq = target.tree.batch_nearest_neighbor_search(moved, target.settings.num_threads)
-    return float(np.mean(np.asarray(sq) <= distance_m**2))
+    pick = np.unique(np.linspace(0, len(points) - 1, min(len(points), CHECK_POINTS)).astype(np.int64))
+    moved = np.ascontiguousarray(transform_points(T, points[pick]))
+    k = min(PLANE_NEIGHBORS, len(target))
+    index, sq = target.tree.batch_knn_search(moved, k, target.settings.num_threads)
+    index, sq = np.asarray(index), np.asarray(sq)
+    found = index[:, 0] >= 0
+    neighbours = target.xyz[np.where(index >= 0, index, 0)]  # (M, k, 3)
+    centre = neighbours.mean(axis=1)
+    spread = neighbours - centre[:, None, :]
+    _, vectors = np.linalg.eigh(np.einsum("mki,mkj->mij", spread, spread))
+    normal = vectors[:, :, 0]  # the direction of least spread
+    off_plane = np.abs(np.einsum("mi,mi->m", moved - centre, normal))
+    near = found & (sq[:, 0] <= (4.0 * distance_m) ** 2)
+    return float(np.mean(near & (off_plane <= distance_m)))
 
 
 def is_degenerate(information: np.ndarray, ratio: float) -> bool:
