@@ -216,7 +216,7 @@ class SlamConfig(Section):
         0.5, gt=0, description="m, a registered point is aligned when a map point lies this close"
     )
     registration_min_aligned_fraction: float = Field(
-        0.5, ge=0, le=1, description="fraction (0..1) of sweep points aligned for a registration to pass"
+        0.3, ge=0, le=1, description="fraction (0..1) of sweep points aligned for a registration to pass"
     )
     registration_aligned_drop: float = Field(
         0.75,

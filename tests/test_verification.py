@@ -65,6 +65,7 @@ def test_a_prediction_40_degrees_off_is_recovered(scene):
     target, source, truth = scene
     verifier = Verifier(_settings())
     prepared = Target(source, RegistrationSettings(voxel_m=0.5), downsample=False)
+    assert verifier.run(prepared, source, target, truth, truth, threshold_m=1.0).ok  # the run so far
     outcome = verifier.run(prepared, source, target, np.eye(4), np.eye(4), threshold_m=1.0)
     assert outcome.ok and outcome.recovered and outcome.attempts > 1
     E = np.linalg.inv(truth) @ outcome.registration.T_target_source
@@ -72,9 +73,10 @@ def test_a_prediction_40_degrees_off_is_recovered(scene):
 
 
 def test_without_recovery_the_sweep_fails_instead_of_passing(scene):
-    target, source, _ = scene
+    target, source, truth = scene
     verifier = Verifier(_settings(recovery_yaw_step_rad=0.0))
     prepared = Target(source, RegistrationSettings(voxel_m=0.5), downsample=False)
+    assert verifier.run(prepared, source, target, truth, truth, threshold_m=1.0).ok  # the run so far
     outcome = verifier.run(prepared, source, target, np.eye(4), np.eye(4), threshold_m=1.0)
     assert not outcome.ok and outcome.registration is None and outcome.verified is not None
 

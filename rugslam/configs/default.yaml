@@ -267,7 +267,7 @@ slam:
   # m, a registered point is aligned when a map point lies this close
   registration_check_distance_m: 0.5
   # fraction (0..1) of sweep points aligned for a registration to pass
-  registration_min_aligned_fraction: 0.5
+  registration_min_aligned_fraction: 0.3
   # unitless, a registration also needs this share of the recent sweeps' median aligned fraction (sensors and scenes differ in what a good one scores)
   registration_aligned_drop: 0.75
   # rad, largest sweep-to-sweep rotation difference from the IMU's that passes
