@@ -431,11 +431,11 @@ class DetectionConfig(Section):
         45.0, gt=0, description="m, half side of the ground grid around the sensor (farther: not ground)"
     )
     ground_max_slope_deg: float = Field(
-        30.0,
+        40.0,
         gt=0,
         lt=90,
-        description="deg, steepest rise the ground surface may follow from cell to cell (30 measured best "
-        "on the simulator; larger also follows bushes and trunks up)",
+        description="deg, steepest rise the ground surface may follow from cell to cell (larger also "
+        "follows bushes and trunks up; 40 balances the two on sim02, the most rugged scenario)",
     )
     ground_height_m: float = Field(
         0.15, gt=0, description="m, points this close to the local ground surface are ground"

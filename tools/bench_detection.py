@@ -41,6 +41,8 @@ CRITERIA = ("bev:0.5", "iou:0.25")
 MIN_POINTS, MAX_RANGE_M, STEEP_DEG = 5, 40.0, 20.0
 #: Scores below this are dropped before AP (the curve's tail); FP/sweep uses cfg.min_score.
 AP_MIN_SCORE = 0.05
+#: A stricter reporting threshold, for the false positives and recall it trades.
+STRICT_SCORE = 0.9
 
 
 class GroundScore:
@@ -75,7 +77,9 @@ def bench_scenario(recording: Path, cfg: DetectionConfig, ground_every: int, log
     terrain = RecordingTerrain(recording)
     scores = {(c, k): DetectionScore(k) for c in CLASSES for k in CRITERIA}
     ground_scores = {k: GroundScore() for k in grounds}
-    cpu_ms, wall_ms, false_pos, sweeps = [], [], 0, 0
+    cpu_ms, wall_ms, sweeps = [], [], 0
+    thresholds = sorted({cfg.min_score, STRICT_SCORE})
+    false_pos = dict.fromkeys(thresholds, 0)
     for s in iter_labelled_sweeps(recording):
         t0, w0 = time.process_time(), time.perf_counter()
         found = detector.detect_clusters(s.xyz)
@@ -93,10 +97,10 @@ def bench_scenario(recording: Path, cfg: DetectionConfig, ground_every: int, log
                 if crit == "bev:0.5":
                     # a false positive: at the reporting threshold, on no actor of its class at all
                     det = found.boxes[keep]
-                    reported = found.probs[keep, k] >= cfg.min_score
                     d = np.linalg.norm(det[:, None, :2] - gt[mine][None, :, :2], axis=-1)
                     on_any = (d <= 0.5).any(axis=1) if mine.any() else np.zeros(len(det), bool)
-                    false_pos += int(np.sum(reported & ~tp & ~on_any))
+                    for t in thresholds:
+                        false_pos[t] += int(np.sum((found.probs[keep, k] >= t) & ~tp & ~on_any))
         if s.index % ground_every == 0:
             near = np.hypot(s.xyz[:, 0], s.xyz[:, 1]) <= MAX_RANGE_M
             _, slope = terrain.truth(s.index, s.xyz[near])
@@ -108,11 +112,17 @@ def bench_scenario(recording: Path, cfg: DetectionConfig, ground_every: int, log
                 ground_scores[name].add(pred, is_ground, slope > STEEP_DEG)
         if sweeps % 100 == 0:
             log(f"{recording.name}: {sweeps} sweeps")
-    out = {"sweeps": sweeps, "fp_per_sweep": false_pos / max(sweeps, 1)}
+    out = {"sweeps": sweeps, "fp_per_sweep": false_pos[cfg.min_score] / max(sweeps, 1)}
+    out["fp_per_sweep_strict"] = false_pos[STRICT_SCORE] / max(sweeps, 1)
     out["cpu_ms_median"], out["cpu_ms_mean"] = float(np.median(cpu_ms)), float(np.mean(cpu_ms))
     out["wall_ms_median"] = float(np.median(wall_ms))
     for (name, crit), sc in scores.items():
-        out[f"{name} {crit}"] = {"ap": sc.ap(), "recall": sc.recall(cfg.min_score), "positives": sc.positives}
+        out[f"{name} {crit}"] = {
+            "ap": sc.ap(),
+            "recall": sc.recall(cfg.min_score),
+            "recall_strict": sc.recall(STRICT_SCORE),
+            "positives": sc.positives,
+        }
     for name, g in ground_scores.items():
         (p, r), (ps, rs) = g.pr(0), g.pr(1)
         out[f"ground {name}"] = {"precision": p, "recall": r, "steep_precision": ps, "steep_recall": rs,
@@ -123,8 +133,9 @@ def bench_scenario(recording: Path, cfg: DetectionConfig, ground_every: int, log
 def tables(results: dict[str, dict]) -> str:
     lines = [
         "| scenario | sweeps | class | AP @0.5 m | recall @0.5 m | AP @IoU 0.25 | recall @IoU 0.25 | objects "
-        "| FP/sweep | CPU ms/sweep |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        f"| FP/sweep | recall @0.5 m, score >= {STRICT_SCORE} | FP/sweep, score >= {STRICT_SCORE} "
+        "| CPU ms/sweep |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for scen, r in results.items():
         for name in CLASSES:
@@ -132,7 +143,7 @@ def tables(results: dict[str, dict]) -> str:
             lines.append(
                 f"| {scen} | {r['sweeps']} | {name} | {a['ap']:.3f} | {a['recall']:.3f} | {b['ap']:.3f} "
                 f"| {b['recall']:.3f} | {a['positives']} | {r['fp_per_sweep']:.3f} "
-                f"| {r['cpu_ms_median']:.1f} |"
+                f"| {a['recall_strict']:.3f} | {r['fp_per_sweep_strict']:.3f} | {r['cpu_ms_median']:.1f} |"
             )
     lines += [
         "",

@@ -360,8 +360,8 @@ detection:
   ground_cell_m: 0.5
   # m, half side of the ground grid around the sensor (farther: not ground)
   ground_range_m: 45.0
-  # deg, steepest rise the ground surface may follow from cell to cell (30 measured best on the simulator; larger also follows bushes and trunks up)
-  ground_max_slope_deg: 30.0
+  # deg, steepest rise the ground surface may follow from cell to cell (larger also follows bushes and trunks up; 40 balances the two on sim02, the most rugged scenario)
+  ground_max_slope_deg: 40.0
   # m, points this close to the local ground surface are ground
   ground_height_m: 0.15
   # m, lidar height above the ground (Patchwork++ only)

@@ -34,7 +34,7 @@ ENVELOPE_ROUNDS = 8
 MIN_PLANE_POINTS = 4
 #: Window (cells) of the opening that follows slopes steeper than the envelope's bound.
 OPENING_CELLS = 5
-#: m/m, the bound (60 deg) that keeps the opening from following up wide canopies.
+#: m/m, the bound (45 deg) that keeps the opening from following up wide canopies.
 STEEP_SLOPE = float(np.tan(np.radians(45.0)))
 
 
@@ -72,28 +72,29 @@ class Grid:
 
 
 def lower_envelope(
-    zmin: np.ndarray, cell_m: float, max_slope: float, rounds: int = ENVELOPE_ROUNDS
+    zmin: np.ndarray, cell_m: float, max_slope: float | np.ndarray, rounds: int = ENVELOPE_ROUNDS
 ) -> np.ndarray:
     """The largest surface S <= zmin that rises at most ``max_slope`` (m/m) between neighbour cells.
 
-    ``zmin`` is (n, n) with +inf for empty cells; S(c) = min over cells d within ``rounds``
-    steps of zmin(d) + max_slope * (chamfer distance c-d). Empty cells farther than that stay +inf.
+    ``zmin`` is (..., n, n) with +inf for empty cells; S(c) = min over cells d within ``rounds``
+    steps of zmin(d) + max_slope * (chamfer distance c-d). Empty cells farther than that stay
+    +inf. ``max_slope`` may be an array broadcasting against ``zmin`` (one slope per layer).
     """
     s = zmin.copy()
-    step = max_slope * cell_m
-    diag = step * np.sqrt(2.0)
+    step = np.asarray(max_slope, s.dtype) * s.dtype.type(cell_m)
+    diag = step * s.dtype.type(np.sqrt(2.0))
     for _ in range(rounds):
         prev = s
         s = s.copy()
         # the four axis neighbours, then the four diagonal ones; slices avoid np.roll's copies
-        np.minimum(s[1:, :], prev[:-1, :] + step, out=s[1:, :])
-        np.minimum(s[:-1, :], prev[1:, :] + step, out=s[:-1, :])
-        np.minimum(s[:, 1:], prev[:, :-1] + step, out=s[:, 1:])
-        np.minimum(s[:, :-1], prev[:, 1:] + step, out=s[:, :-1])
-        np.minimum(s[1:, 1:], prev[:-1, :-1] + diag, out=s[1:, 1:])
-        np.minimum(s[:-1, :-1], prev[1:, 1:] + diag, out=s[:-1, :-1])
-        np.minimum(s[1:, :-1], prev[:-1, 1:] + diag, out=s[1:, :-1])
-        np.minimum(s[:-1, 1:], prev[1:, :-1] + diag, out=s[:-1, 1:])
+        np.minimum(s[..., 1:, :], prev[..., :-1, :] + step, out=s[..., 1:, :])
+        np.minimum(s[..., :-1, :], prev[..., 1:, :] + step, out=s[..., :-1, :])
+        np.minimum(s[..., :, 1:], prev[..., :, :-1] + step, out=s[..., :, 1:])
+        np.minimum(s[..., :, :-1], prev[..., :, 1:] + step, out=s[..., :, :-1])
+        np.minimum(s[..., 1:, 1:], prev[..., :-1, :-1] + diag, out=s[..., 1:, 1:])
+        np.minimum(s[..., :-1, :-1], prev[..., 1:, 1:] + diag, out=s[..., :-1, :-1])
+        np.minimum(s[..., 1:, :-1], prev[..., :-1, 1:] + diag, out=s[..., 1:, :-1])
+        np.minimum(s[..., :-1, 1:], prev[..., 1:, :-1] + diag, out=s[..., :-1, 1:])
     return s
 
 
@@ -116,9 +117,11 @@ def ground_surface(zmin: np.ndarray, cell_m: float, max_slope: float) -> np.ndar
     the opening follows those (a ramp of any slope survives it) while still dropping anything
     narrower than its window; the steep envelope stops the opening from keeping wide canopies.
     """
-    env = lower_envelope(zmin, cell_m, max_slope)
-    steep = lower_envelope(zmin, cell_m, STEEP_SLOPE)
-    return np.maximum(env, np.minimum(opening(zmin, OPENING_CELLS), steep))
+    # both envelopes in one pass over a stacked float32 grid (half the memory traffic)
+    layers = np.broadcast_to(zmin.astype(np.float32), (2, *zmin.shape))
+    env, steep = lower_envelope(layers, cell_m, np.array([max_slope, STEEP_SLOPE])[:, None, None])
+    surface = np.maximum(env, np.minimum(opening(zmin, OPENING_CELLS), steep))
+    return surface.astype(np.float64)
 
 
 def _cell_planes(
@@ -182,7 +185,8 @@ def _on_grid(
     """``surface(index, z, cell, offset) -> (ground, height)`` on the grid's points; others are not ground."""
     xyz = np.asarray(xyz, np.float64).reshape(-1, 3)
     cell, inside, offset = grid.locate(xyz[:, :2])
-    idx = np.flatnonzero(inside)
+    # the detector crops to the grid first: then no point needs gathering
+    idx = slice(None) if inside.all() else np.flatnonzero(inside)
     ground = np.zeros(len(xyz), bool)
     height = np.full(len(xyz), np.inf)
     ground[idx], height[idx] = surface(idx, xyz[idx, 2], cell[idx], offset[idx])
