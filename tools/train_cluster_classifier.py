@@ -8,7 +8,7 @@ cross-entropy and Adam on one CPU thread within ``--minutes``; the class size pr
 the medians of the actors' true sizes (length >= width). Writes the shipped weights by default.
 
     python tools/train_cluster_classifier.py                       # simulates what is missing
-    python tools/train_cluster_classifier.py --work out/det --minutes 3
+    python tools/train_cluster_classifier.py --work out/det --cache out/det/train_features.npz
 """
 
 from __future__ import annotations
@@ -148,8 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", default="out/det", help="folder of the recordings (simulated if missing)")
     parser.add_argument("--duration", type=float, default=30.0, help="s simulated per scenario (default 30)")
-    parser.add_argument("--every", type=int, default=2, help="use every n-th sweep (default 2)")
-    parser.add_argument("--minutes", type=float, default=3.0, help="CPU minutes of training at most")
+    parser.add_argument("--every", type=int, default=3, help="use every n-th sweep (default 3)")
+    parser.add_argument("--minutes", type=float, default=2.0, help="training budget, CPU min (default 2)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--cache", default=None, help="features .npz: read if present, else written")
     parser.add_argument(
