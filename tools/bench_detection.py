@@ -171,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scenarios", nargs="+", default=list(TEST_SCENARIOS))
     parser.add_argument("--ground-every", type=int, default=10, help="score the ground on every n-th sweep")
     parser.add_argument("--json", default=None, help="write the numbers as JSON here")
+    parser.add_argument("--weights", default=None, help="classifier weights (default: the shipped ones)")
     args = parser.parse_args(argv)
 
     import torch
@@ -180,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    cfg = DetectionConfig()
+    cfg = DetectionConfig(weights=args.weights)
     results = {}
     for scen in args.scenarios:
         recording = ensure_recording(Path(args.work), scen, args.duration)
