@@ -5,7 +5,10 @@ as one :class:`~rugslam.io.output_set.OutputSet` (staged beside it, moved in at 
 interrupted write leaves the previous complete set or the new one, never a mix:
 
 - ``poses_tum.txt`` / ``poses_kitti.txt``: T_map_lidar at each sweep start (one line per sweep);
-- ``map.pcd``: the registered points, one centroid per ``map_export_voxel_m`` voxel;
+- ``static_map.pcd`` / ``raw_map.pcd``: the clean map and the map with everything, one centroid
+  (and mean intensity) per ``map_export_voxel_m`` voxel;
+- ``labels/NNNNNN.label``: per input sweep, per point in bag order, SemanticKITTI's
+  moving-object convention: 9 static, 251 moving, 0 unused (written as the run goes);
 - ``config.yaml``: the effective configuration;
 - ``timing.csv``: per sweep, the milliseconds of each stage and whether registration succeeded;
 - ``summary.json``: the run in numbers (counts, failed / recovered registrations, per-stage ms,
@@ -21,11 +24,14 @@ from pathlib import Path
 
 from rugslam.config import Config, to_yaml, write_config
 from rugslam.io.files import atomic_write_text
-from rugslam.io.output_set import OutputSet
 from rugslam.io.poses import write_kitti, write_tum
 from rugslam.mapping.export import write_pcd
 from rugslam.results import Results
-from rugslam.slam.odometry import STAGES, SweepResult
+from rugslam.slam.odometry import STAGES as ODOMETRY_STAGES
+from rugslam.slam.odometry import SweepResult
+
+#: The stages timed per sweep: the odometry's, then the pipeline's.
+STAGES = (*ODOMETRY_STAGES, "clean")
 
 #: The columns of timing.csv, in order.
 TIMING_COLUMNS = (
@@ -44,7 +50,16 @@ TIMING_COLUMNS = (
 )
 
 #: The files every run writes.
-RUN_FILES = ("poses_tum.txt", "poses_kitti.txt", "map.pcd", "config.yaml", "timing.csv", "summary.json")
+RUN_FILES = (
+    "poses_tum.txt",
+    "poses_kitti.txt",
+    "static_map.pcd",
+    "raw_map.pcd",
+    "labels/",
+    "config.yaml",
+    "timing.csv",
+    "summary.json",
+)
 
 
 def config_hash(cfg: Config) -> str:
@@ -52,17 +67,18 @@ def config_hash(cfg: Config) -> str:
     return hashlib.sha256(to_yaml(cfg).encode()).hexdigest()
 
 
-def write_run(output: str | Path, results: Results, cfg: Config, summary: dict | None = None) -> list[str]:
-    """Write a run's files into ``output`` as one set; returns their names."""
+def write_run(folder: Path, results: Results, cfg: Config, summary: dict | None = None) -> None:
+    """Write a run's files (but the labels, written as the run goes) into ``folder``: the
+    staging folder of the run's :class:`~rugslam.io.output_set.OutputSet`."""
     summary = {**(summary or {}), "config_sha256": config_hash(cfg)}
-    with OutputSet(output) as staged:
-        atomic_write_text(staged / "summary.json", json.dumps(summary, indent=2) + "\n")
-        write_tum(staged / "poses_tum.txt", results.trajectory)
-        write_kitti(staged / "poses_kitti.txt", results.trajectory)
-        write_pcd(staged / "map.pcd", results.raw_map())
-        write_config(cfg, staged / "config.yaml")
-        atomic_write_text(staged / "timing.csv", timing_csv(results.sweeps))
-    return list(RUN_FILES)
+    staged = Path(folder)
+    atomic_write_text(staged / "summary.json", json.dumps(summary, indent=2) + "\n")
+    write_tum(staged / "poses_tum.txt", results.trajectory)
+    write_kitti(staged / "poses_kitti.txt", results.trajectory)
+    write_pcd(staged / "raw_map.pcd", results.raw_map(), results.raw_map_intensity)
+    write_pcd(staged / "static_map.pcd", results.static_map(), results.static_map_intensity)
+    write_config(cfg, staged / "config.yaml")
+    atomic_write_text(staged / "timing.csv", timing_csv(results.sweeps))
 
 
 def timing_csv(sweeps: Sequence[SweepResult]) -> str:
@@ -70,7 +86,7 @@ def timing_csv(sweeps: Sequence[SweepResult]) -> str:
     rows = [",".join(TIMING_COLUMNS)]
     for s in sweeps:
         t = s.timing_ms
-        stages = ",".join(f"{t[stage]:.2f}" for stage in STAGES)
+        stages = ",".join(f"{t.get(stage, 0.0):.2f}" for stage in STAGES)
         rows.append(
             f"{s.index},{s.stamp_ns},{s.num_points},{s.num_source},{int(s.keyframe)},{int(s.registered)},"
             f"{s.inlier_fraction:.3f},{s.aligned_fraction:.3f},{int(s.recovered)},{int(s.degenerate)},"

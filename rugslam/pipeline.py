@@ -28,9 +28,10 @@ from rugslam.geometry import transform_points
 from rugslam.interrupt import StopRequest, graceful_interrupt
 from rugslam.io.bag_reader import BagReader, open_bag
 from rugslam.io.frames import SensorTopics, SensorUnits, find_topics, iter_frames
-from rugslam.io.output_set import check_output_dir
+from rugslam.io.labels import label_path, write_labels
+from rugslam.io.output_set import OutputSet, check_output_dir
 from rugslam.io.plausibility import InputReport, check_inputs
-from rugslam.mapping.voxel_map import VoxelMap
+from rugslam.mapping.removal import StaticMapper
 from rugslam.results import Results
 from rugslam.slam.deskew import SweepMotion
 from rugslam.slam.graph import LioGraph
@@ -78,7 +79,9 @@ class FrameResult:
     detections: FrameDetections | None = None  # lidar boxes in the lidar frame, image boxes
     tracks: TrackReport | None = None  # confirmed tracks in map
     futures: Futures | None = None  # their predicted positions
-    labels: np.ndarray | None = None  # (N,) uint32 per input point: 9 static, 251 moving, 0 unused
+    # the sweeps whose per-point labels were decided at this step (mapping.delay_sweeps behind):
+    # (index, (N_i,) uint32: 9 static, 251 moving, 0 unused)
+    labels: list[tuple[int, np.ndarray]] = field(default_factory=list)
 
     @property
     def index(self) -> int:
@@ -136,6 +139,7 @@ class Pipeline:
         T = np.eye(4) if T_imu_lidar is None else np.asarray(T_imu_lidar, dtype=np.float64)
         self.graph = LioGraph(cfg.slam, T, use_imu)
         self.odometry = Odometry(cfg.slam, T, use_imu, graph=self.graph)
+        self.mapper = StaticMapper(cfg.mapping, voxel_m=cfg.slam.map_export_voxel_m)
         self.sweeps: list[SweepResult] = []
 
     @staticmethod
@@ -165,20 +169,41 @@ class Pipeline:
             self.graph.update()
             estimate.timing_ms["graph"] += 1e3 * (time.perf_counter() - t0)
         sweep = self.odometry.commit(estimate)  # optimised pose, loop closure, local map
+        result = FrameResult(sweep, estimate)
+        t0 = time.perf_counter()
+        result.labels = self._clean(result)  # dynamic points out, static map in
+        sweep.timing_ms["clean"] = 1e3 * (time.perf_counter() - t0)
         self.sweeps.append(sweep)
-        return FrameResult(sweep, estimate)
+        return result
+
+    def _clean(self, result: FrameResult) -> list[tuple[int, np.ndarray]]:
+        """The sweep, deskewed into ``map`` in bag order, through the static mapper."""
+        sweep, valid = result.sweep, result.valid
+        points = np.full((len(sweep), 3), np.nan)
+        points[valid] = transform_points(result.T_map_lidar, result.points())
+        times_ns = np.full(len(sweep), sweep.stamp_ns, np.int64)
+        times_ns[valid] += np.round(result.estimate.times_s * NS_PER_S).astype(np.int64)
+        tracks = result.tracks.records() if result.tracks is not None else ()
+        return self.mapper.add_sweep(
+            result.index, points, times_ns, valid, tracks, result.T_map_lidar, sweep.intensity, result.futures
+        )
+
+    def finish(self) -> list[tuple[int, np.ndarray]]:
+        """End of the input (or an interrupted run): the labels of every sweep still held."""
+        return self.mapper.finish()
 
     def results(self) -> Results:
-        """The run so far: final trajectory, keyframes, per-sweep records and the raw map."""
-        grid = VoxelMap(self.cfg.slam.map_export_voxel_m)
-        for kf in self.odometry.keyframe_list:
-            grid.add(transform_points(kf.T_map_lidar, kf.map_points))
+        """The run so far: final trajectory, keyframes, per-sweep records and the maps (call
+        :meth:`finish` first for the sweeps the mapper still holds)."""
         return Results(
             trajectory=self.odometry.trajectory(),
             keyframes=self.odometry.keyframes(),
             sweeps=list(self.sweeps),
             loop_closures=len(self.odometry.loop_closures),
-            raw_map_points=grid.points,
+            raw_map_points=self.mapper.raw_points(),
+            static_map_points=self.mapper.static_points(),
+            raw_map_intensity=self.mapper.raw_intensities(),
+            static_map_intensity=self.mapper.static_intensities(),
             _odometry=self.odometry,
         )
 
@@ -205,7 +230,7 @@ class MapRun:
     def summary(self) -> dict:
         """The run in numbers (summary.json): counts, per-stage ms, what was suspicious."""
         from rugslam import __version__
-        from rugslam.slam.odometry import STAGES
+        from rugslam.outputs import STAGES
 
         stage_ms = {}
         for stage in STAGES:
@@ -226,7 +251,8 @@ class MapRun:
             "recovered_registrations": self.recovered_registrations,
             "degenerate_registrations": self.degenerate_registrations,
             "lidar_only": self.plan.lidar_only,
-            "map_points": self.map_points,
+            "raw_map_points": self.map_points,
+            "static_map_points": self.static_points,
             "stage_ms": stage_ms,
             "warnings": list(self.warnings),
         }
@@ -246,6 +272,10 @@ class MapRun:
     @property
     def map_points(self) -> int:
         return len(self.results.raw_map()) if self.results else 0
+
+    @property
+    def static_points(self) -> int:
+        return len(self.results.static_map()) if self.results else 0
 
     @property
     def failed_registrations(self) -> int:
@@ -275,7 +305,7 @@ class MapRun:
                 f"  trajectory {length:.1f} m, {self.keyframes} keyframes, "
                 f"{self.loop_closures} loop closures, {self.failed_registrations} failed registrations "
                 f"({self.recovered_registrations} recovered, {self.degenerate_registrations} degenerate)",
-                f"  map {self.map_points} points",
+                f"  map {self.static_points} points clean, {self.map_points} raw",
                 f"  outputs in {self.output}: {' '.join(RUN_FILES)}",
                 *(f"  warning: {w}" for w in self.warnings),
             ]
@@ -325,8 +355,10 @@ def run_map(
 ) -> MapRun:
     """Map ``bag_path`` into ``output``; see :mod:`rugslam.outputs` for the files written.
 
-    ``output`` is checked before any work. ``on_plan`` is called with the pre-check before the
-    loop starts; ``frames`` may wrap the frame iterator (tests use it to interrupt a run).
+    ``output`` is checked before any work and the outputs are staged beside it from the start
+    (per-sweep labels are written as the mapper decides them), then moved in as one set.
+    ``on_plan`` is called with the pre-check before the loop starts; ``frames`` may wrap the
+    frame iterator (tests use it to interrupt a run).
     """
     from rugslam.outputs import write_run
 
@@ -340,42 +372,66 @@ def run_map(
         source: Iterable[Frame] = pipeline.frames(bag)
         if frames is not None:
             source = frames(source)
-        started = time.perf_counter()
-        with graceful_interrupt() as stop:
-            try:
-                _loop(pipeline, source, max_frames, progress, stop)
-            except KeyboardInterrupt:  # a second Ctrl-C, or one raised while reading the bag
-                run.interrupted = True
-        run.interrupted = run.interrupted or stop.requested
-        run.wall_s = time.perf_counter() - started
-    run.sweeps = pipeline.sweeps
-    if not run.sweeps:
-        raise RugslamError(f"{bag_path}: no sweep was processed, nothing to write")
-    if not any(s.num_points for s in run.sweeps):
-        raise RugslamError(
-            f"{bag_path}: none of the {len(run.sweeps)} sweeps has a usable point "
-            f"(finite, within slam.min_range_m..max_range_m): nothing to map"
-        )
-    run.results = pipeline.results()
-    slam = cfg.slam
-    run.warnings = [
-        *(pipeline.plan.inputs.warnings if pipeline.plan.inputs else ()),
-        *pipeline.odometry.imu_agreement.findings,
-        *implausible_motion(run.results.trajectory, slam.max_speed_mps, slam.max_turn_rate_rad_s),
-    ]
-    # a first Ctrl-C while writing waits for the set to be whole; a second abandons it (the
-    # previous set stays, the staging folder is removed)
-    with graceful_interrupt() as stop_writing:
-        write_run(out, run.results, cfg, run.summary())
-    run.interrupted = run.interrupted or stop_writing.requested
+        with OutputSet(out) as staged:
+            labels = staged / "labels"
+            labels.mkdir()
+            started = time.perf_counter()
+            with graceful_interrupt() as stop:
+                try:
+                    _loop(pipeline, source, max_frames, progress, stop, labels)
+                except KeyboardInterrupt:  # a second Ctrl-C, or one raised while reading the bag
+                    run.interrupted = True
+            run.interrupted = run.interrupted or stop.requested
+            run.wall_s = time.perf_counter() - started
+            run.sweeps = pipeline.sweeps
+            _check_something_mapped(bag_path, run.sweeps)
+            # a first Ctrl-C while writing waits for the set to be whole; a second abandons it
+            # (the previous set stays, the staging folder is removed)
+            with graceful_interrupt() as stop_writing:
+                _write_labels(labels, pipeline.finish())
+                run.results = pipeline.results()
+                run.warnings = _warnings(pipeline, run.results, cfg)
+                write_run(staged.path, run.results, cfg, run.summary())
+            run.interrupted = run.interrupted or stop_writing.requested
     return run
 
 
+def _check_something_mapped(bag_path: str | Path, sweeps: list[SweepResult]) -> None:
+    if not sweeps:
+        raise RugslamError(f"{bag_path}: no sweep was processed, nothing to write")
+    if not any(s.num_points for s in sweeps):
+        raise RugslamError(
+            f"{bag_path}: none of the {len(sweeps)} sweeps has a usable point "
+            f"(finite, within slam.min_range_m..max_range_m): nothing to map"
+        )
+
+
+def _warnings(pipeline: Pipeline, results: Results, cfg: Config) -> list[str]:
+    """What the end of the run should say: input findings and implausible motion."""
+    slam = cfg.slam
+    return [
+        *(pipeline.plan.inputs.warnings if pipeline.plan and pipeline.plan.inputs else ()),
+        *pipeline.odometry.imu_agreement.findings,
+        *implausible_motion(results.trajectory, slam.max_speed_mps, slam.max_turn_rate_rad_s),
+    ]
+
+
+def _write_labels(folder: Path, labels: list[tuple[int, np.ndarray]]) -> None:
+    for index, values in labels:
+        write_labels(label_path(folder, index), values)
+
+
 def _loop(
-    pipeline: Pipeline, frames: Iterable[Frame], max_frames: int | None, progress: bool, stop: StopRequest
+    pipeline: Pipeline,
+    frames: Iterable[Frame],
+    max_frames: int | None,
+    progress: bool,
+    stop: StopRequest,
+    labels: Path,
 ) -> None:
     """Process frames until the bag ends, ``max_frames`` are done, or Ctrl-C asks to stop
-    (checked between frames, so every stage's state is always whole)."""
+    (checked between frames, so every stage's state is always whole); labels are written into
+    ``labels`` as they are decided."""
     from tqdm import tqdm
 
     bar = tqdm(total=max_frames, unit="sweep", desc="map", disable=not progress)
@@ -383,7 +439,7 @@ def _loop(
         for frame in frames:
             if stop.requested or (max_frames is not None and len(pipeline.sweeps) >= max_frames):
                 break
-            pipeline.step(frame)
+            _write_labels(labels, pipeline.step(frame).labels)
             bar.update(1)
     finally:
         bar.close()

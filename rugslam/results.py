@@ -34,6 +34,9 @@ class Results:
     sweeps: list[SweepResult] = field(default_factory=list)  # per sweep, as processed
     loop_closures: int = 0
     raw_map_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (M, 3) m, map
+    static_map_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # dynamic removed
+    raw_map_intensity: np.ndarray | None = None  # (M,) mean intensity per voxel
+    static_map_intensity: np.ndarray | None = None
     _odometry: Odometry | None = field(default=None, repr=False)  # IMU-rate poses while in memory
 
     def __len__(self) -> int:
@@ -45,8 +48,12 @@ class Results:
         return sum(1 for s in self.sweeps[1:] if not s.registered)
 
     def raw_map(self) -> np.ndarray:
-        """(M, 3) m: the registered points in ``map``, one centroid per export voxel."""
+        """(M, 3) m: every registered point in ``map``, one centroid per export voxel."""
         return self.raw_map_points
+
+    def static_map(self) -> np.ndarray:
+        """(M, 3) m: the clean map, dynamic points removed, one centroid per export voxel."""
+        return self.static_map_points
 
     def pose_at(self, stamp_ns: int) -> np.ndarray:
         """4x4 T_map_lidar at ``stamp_ns``: the IMU-rate motion inside a sweep when the run is in
@@ -75,5 +82,9 @@ class Results:
             raise ResultsError(f"{out}: not a rugslam map output (no poses_tum.txt)")
         trajectory = read_tum(poses)
         empty = Trajectory(np.zeros(0, np.int64), np.zeros((0, 4, 4)))
-        raw = read_pcd(out / "map.pcd") if (out / "map.pcd").is_file() else np.zeros((0, 3))
-        return Results(trajectory, empty, raw_map_points=raw)
+        def cloud(name: str) -> np.ndarray:
+            return read_pcd(out / name) if (out / name).is_file() else np.zeros((0, 3))
+
+        return Results(
+            trajectory, empty, raw_map_points=cloud("raw_map.pcd"), static_map_points=cloud("static_map.pcd")
+        )

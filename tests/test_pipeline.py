@@ -42,8 +42,16 @@ def test_map_writes_every_output(mapped, recording, capsys):
     assert evaluate(poses, gt).ate.rmse < 0.025  # 0.011 measured
     kitti = read_kitti(out / "poses_kitti.txt")
     assert np.allclose(kitti.poses, poses.poses, atol=1e-6)
-    points = read_pcd(out / "map.pcd")
+    points = read_pcd(out / "raw_map.pcd")
     assert len(points) > 10_000 and np.all(np.isfinite(points))
+    clean = read_pcd(out / "static_map.pcd")
+    assert 0.9 * len(points) < len(clean) <= len(points)  # the clean map is the raw one, less movers
+    labels = sorted((out / "labels").glob("*.label"))
+    assert len(labels) == len(gt)
+    first = np.fromfile(labels[0], "<u4")
+    with open_bag(recording / "bag") as bag:
+        n_points = len(next(iter_frames(bag, "/lidar/points", "/imu/data")).sweep)
+    assert len(first) == n_points and set(np.unique(first)) <= {0, 9, 251}
     assert load_config(out / "config.yaml") == Config()
     rows = (out / "timing.csv").read_text().splitlines()
     assert rows[0].split(",") == list(TIMING_COLUMNS)
@@ -120,7 +128,8 @@ def test_interrupted_run_writes_what_it_has(recording, tmp_path):
     run = run_map(recording / "bag", tmp_path, frames=interrupt_after_12)
     assert run.interrupted and len(run.sweeps) == 12
     assert len(read_tum(tmp_path / "poses_tum.txt")) == 12
-    assert len(read_pcd(tmp_path / "map.pcd")) > 1000
+    assert len(read_pcd(tmp_path / "raw_map.pcd")) > 1000
+    assert len(list((tmp_path / "labels").glob("*.label"))) == 12  # the held sweeps are flushed
     assert "interrupted after 12 sweeps" in run.format()
 
 

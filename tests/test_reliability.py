@@ -377,7 +377,7 @@ def test_map_outputs_are_one_set(capsys, sim_run, tmp_path, monkeypatch):
 
     def interrupted_replace(src, dst):  # the second file written meets a second Ctrl-C
         calls["n"] += 1
-        if calls["n"] == 2:
+        if calls["n"] == 8 + 2:  # after the 8 sweeps' label files, written as the run goes
             raise KeyboardInterrupt
         return replace(src, dst)
 
