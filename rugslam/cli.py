@@ -118,6 +118,8 @@ def _map(args: argparse.Namespace) -> int:
     for name in ("lidar_topic", "imu_topic", "camera_topic"):
         if getattr(args, name) is not None:
             setattr(cfg.io, name, getattr(args, name))
+    if args.no_clean:
+        cfg.mapping.clean = False
     run = run_map(
         args.bag,
         args.output,
@@ -125,6 +127,7 @@ def _map(args: argparse.Namespace) -> int:
         max_frames=args.max_frames,
         progress=not args.quiet,
         on_plan=lambda plan: print(plan.format(), flush=True),
+        objects=not args.no_objects,
     )
     print(run.format())
     return 130 if run.interrupted else 0
@@ -290,7 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=["mcap", "ros1"], default="mcap", help="bag format (default: mcap)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
-    p = _add(sub, "map", _map, "LiDAR-inertial odometry: a bag into poses, a map and timings")
+    p = _add(sub, "map", _map, "a bag into poses, tracked objects, a clean static map, labels and timings")
     p.add_argument("bag", help="ROS1 .bag, ROS2 bag folder (sqlite3 or mcap), or .mcap file")
     p.add_argument("-o", "--output", required=True, help="output folder")
     p.add_argument("--config", help="YAML file to overlay on the defaults")
@@ -298,6 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--imu-topic", help="Imu topic (default: found by type)")
     p.add_argument("--camera-topic", help="Image topic (default: found by type)")
     p.add_argument("--max-frames", type=int, default=None, help="stop after this many sweeps")
+    p.add_argument("--no-objects", action="store_true", help="odometry and maps only: no detection, tracking")
+    p.add_argument("--no-clean", action="store_true", help="keep every point: labels all static, no removal")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
     p = _add(sub, "detect", _detect, "lidar object detection: every sweep's boxes into detections_lidar.csv")
@@ -360,7 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--delta-unit", choices=["frames", "m"], default="frames", help="RPE step unit")
     p = _add(eval_sub, "map", _eval_map, "clean-map scores: SA/DA/AA, PR/RR/F1 (0.2 m voxels), ghosts")
     p.add_argument("sim_dir", help="a `rugslam sim` output (bag/ and ground_truth/)")
-    p.add_argument("out_dir", help="a `rugslam map` output of its bag (labels/, static_map.pcd, poses_tum.txt)")
+    p.add_argument("out_dir", help="a `rugslam map` output of its bag (labels/, static_map.pcd, poses)")
     p.add_argument("--voxel", type=float, default=0.2, help="m, voxel of the ERASOR protocol (default 0.2)")
     p.add_argument("--json", help="write the counts and scores as JSON")
     return parser

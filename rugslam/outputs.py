@@ -29,9 +29,16 @@ from rugslam.mapping.export import write_pcd
 from rugslam.results import Results
 from rugslam.slam.odometry import STAGES as ODOMETRY_STAGES
 from rugslam.slam.odometry import SweepResult
+from rugslam.types import TrackReport, class_name
 
 #: The stages timed per sweep: the odometry's, then the pipeline's.
-STAGES = (*ODOMETRY_STAGES, "clean")
+STAGES = (*ODOMETRY_STAGES, "detection", "tracking", "clean")
+
+#: The columns of tracks.csv: one row per confirmed track per sweep, in ``map``.
+TRACK_COLUMNS = (
+    "stamp_ns", "track_id", "class", "state", "x", "y", "z", "length", "width", "height", "yaw",
+    "vx", "vy", "vz", "score",
+)  # fmt: skip
 
 #: The columns of timing.csv, in order.
 TIMING_COLUMNS = (
@@ -52,6 +59,7 @@ TIMING_COLUMNS = (
 #: The files every run writes.
 RUN_FILES = (
     "poses_tum.txt",
+    "tracks.csv",
     "poses_kitti.txt",
     "static_map.pcd",
     "raw_map.pcd",
@@ -79,6 +87,30 @@ def write_run(folder: Path, results: Results, cfg: Config, summary: dict | None 
     write_pcd(staged / "static_map.pcd", results.static_map(), results.static_map_intensity)
     write_config(cfg, staged / "config.yaml")
     atomic_write_text(staged / "timing.csv", timing_csv(results.sweeps))
+    atomic_write_text(staged / "tracks.csv", tracks_csv(results.tracks))
+
+
+def tracks_csv(reports: Sequence[TrackReport]) -> str:
+    """CSV text of TRACK_COLUMNS (boxes x y z yaw l w h in map; state: tracking)."""
+    rows = [",".join(TRACK_COLUMNS)]
+    for rep in reports:
+        for i in range(len(rep.ids)):
+            x, y, z, yaw, length, width, height = rep.boxes[i]
+            vx, vy, vz = rep.velocities[i]
+            name = class_name_of(int(rep.classes[i]))
+            rows.append(
+                f"{rep.stamp_ns},{int(rep.ids[i])},{name},tracking,{x:.3f},{y:.3f},{z:.3f},{length:.3f},"
+                f"{width:.3f},{height:.3f},{yaw:.4f},{vx:.3f},{vy:.3f},{vz:.3f},{float(rep.scores[i]):.3f}"
+            )
+    return "\n".join(rows) + "\n"
+
+
+def class_name_of(class_id: int) -> str:
+    """person, trolley, or other (a class id SemanticClass does not name)."""
+    try:
+        return class_name(class_id)
+    except ValueError:
+        return "other"
 
 
 def timing_csv(sweeps: Sequence[SweepResult]) -> str:

@@ -32,6 +32,8 @@ from rugslam.io.labels import label_path, write_labels
 from rugslam.io.output_set import OutputSet, check_output_dir
 from rugslam.io.plausibility import InputReport, check_inputs
 from rugslam.mapping.removal import StaticMapper
+from rugslam.objects.detection.lidar import LidarDetector
+from rugslam.objects.tracking.fusion import FusionTracker
 from rugslam.results import Results
 from rugslam.slam.deskew import SweepMotion
 from rugslam.slam.graph import LioGraph
@@ -133,6 +135,7 @@ class Pipeline:
         T_imu_lidar: np.ndarray | None = None,
         use_imu: bool = True,
         plan: MapPlan | None = None,
+        objects: bool = True,
     ):
         self.cfg = cfg
         self.plan = plan
@@ -140,15 +143,20 @@ class Pipeline:
         self.graph = LioGraph(cfg.slam, T, use_imu)
         self.odometry = Odometry(cfg.slam, T, use_imu, graph=self.graph)
         self.mapper = StaticMapper(cfg.mapping, voxel_m=cfg.slam.map_export_voxel_m)
+        # the object stages: detection in the lidar frame, tracking in map with the estimated pose
+        self.detector = LidarDetector(cfg.detection) if objects else None
+        self.tracker = FusionTracker(cfg.tracking) if objects else None
         self.sweeps: list[SweepResult] = []
+        self.tracks: list[TrackReport] = []  # per sweep, the confirmed tracks (when objects run)
 
     @staticmethod
-    def from_bag(bag: BagReader, cfg: Config | None = None) -> Pipeline:
+    def from_bag(bag: BagReader, cfg: Config | None = None, objects: bool = True) -> Pipeline:
         """The pipeline for ``bag``: its topics and extrinsic planned (a one-line error where
-        the bag cannot be mapped), ``pipeline.plan`` says what was chosen."""
+        the bag cannot be mapped), ``pipeline.plan`` says what was chosen. ``objects=False``
+        runs odometry and the map alone (no detection or tracking)."""
         cfg = cfg or Config()
         plan = plan_run(bag, cfg)
-        return Pipeline(cfg, plan.T_imu_lidar, use_imu=not plan.lidar_only, plan=plan)
+        return Pipeline(cfg, plan.T_imu_lidar, use_imu=not plan.lidar_only, plan=plan, objects=objects)
 
     def frames(self, bag: BagReader) -> Iterator[Frame]:
         """The bag's frames (sweep + IMU since the last one) for the planned topics."""
@@ -170,6 +178,16 @@ class Pipeline:
             estimate.timing_ms["graph"] += 1e3 * (time.perf_counter() - t0)
         sweep = self.odometry.commit(estimate)  # optimised pose, loop closure, local map
         result = FrameResult(sweep, estimate)
+        if self.detector is not None:
+            t0 = time.perf_counter()
+            found = self.detector.detect(result.points(), result.stamp_ns)  # lidar frame
+            result.detections = FrameDetections.from_detections(result.stamp_ns, found, None)
+            t1 = time.perf_counter()
+            result.tracks = self.tracker.step(result.detections, result.T_map_lidar)  # in map
+            self.tracks.append(result.tracks)
+            t2 = time.perf_counter()
+            sweep.timing_ms["detection"] = 1e3 * (t1 - t0)
+            sweep.timing_ms["tracking"] = 1e3 * (t2 - t1)
         t0 = time.perf_counter()
         result.labels = self._clean(result)  # dynamic points out, static map in
         sweep.timing_ms["clean"] = 1e3 * (time.perf_counter() - t0)
@@ -204,6 +222,7 @@ class Pipeline:
             static_map_points=self.mapper.static_points(),
             raw_map_intensity=self.mapper.raw_intensities(),
             static_map_intensity=self.mapper.static_intensities(),
+            tracks=list(self.tracks),
             _odometry=self.odometry,
         )
 
@@ -352,6 +371,7 @@ def run_map(
     progress: bool = False,
     on_plan: Callable[[MapPlan], None] | None = None,
     frames: Callable[[Iterable[Frame]], Iterator[Frame]] | None = None,
+    objects: bool = True,
 ) -> MapRun:
     """Map ``bag_path`` into ``output``; see :mod:`rugslam.outputs` for the files written.
 
@@ -365,7 +385,7 @@ def run_map(
     cfg = cfg or Config()
     out = check_output_dir(output)
     with open_bag(bag_path) as bag:
-        pipeline = Pipeline.from_bag(bag, cfg)
+        pipeline = Pipeline.from_bag(bag, cfg, objects=objects)
         if on_plan is not None:
             on_plan(pipeline.plan)
         run = MapRun(out, pipeline.plan)

@@ -15,7 +15,7 @@ import numpy as np
 
 from rugslam.errors import RugslamError
 from rugslam.geometry import interpolate_pose
-from rugslam.types import Trajectory
+from rugslam.types import TrackReport, Trajectory
 
 if TYPE_CHECKING:
     from rugslam.slam.odometry import Odometry, SweepResult
@@ -37,6 +37,7 @@ class Results:
     static_map_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # dynamic removed
     raw_map_intensity: np.ndarray | None = None  # (M,) mean intensity per voxel
     static_map_intensity: np.ndarray | None = None
+    tracks: list[TrackReport] = field(default_factory=list)  # per sweep, confirmed tracks in map
     _odometry: Odometry | None = field(default=None, repr=False)  # IMU-rate poses while in memory
 
     def __len__(self) -> int:

@@ -112,12 +112,15 @@ class SweepEstimate:
     num_source: int
     clouds: tuple[np.ndarray, np.ndarray] | None  # a keyframe's (registration, export) points
     timing_ms: dict[str, float] = field(default_factory=dict)
+    _points: np.ndarray | None = field(default=None, repr=False)
 
     def points(self) -> np.ndarray:
         """(V, 3) the valid points, deskewed when the odometry deskews, in the lidar frame at
-        the sweep start (full resolution; computed on demand)."""
-        xyz = np.asarray(self.sweep.xyz, dtype=np.float64)[self.valid]
-        return self.motion.apply(xyz, self.times_s) if self.deskewed and len(xyz) else xyz
+        the sweep start (full resolution; computed on first use, then kept)."""
+        if self._points is None:
+            xyz = np.asarray(self.sweep.xyz, dtype=np.float64)[self.valid]
+            self._points = self.motion.apply(xyz, self.times_s) if self.deskewed and len(xyz) else xyz
+        return self._points
 
 
 @dataclass
