@@ -469,13 +469,17 @@ class DetectionConfig(Section):
 class MappingConfig(Section):
     """Clean static map: removal by tracks and by residual + free space, the delay buffer."""
 
-    clean: bool = Field(True, description="remove dynamic points from static_map.pcd (bool; false = raw only)")
+    clean: bool = Field(
+        True, description="remove dynamic points from static_map.pcd (bool; false = raw only)"
+    )
     delay_sweeps: int = Field(
         5, ge=0, description="sweeps held before commit, so late-confirmed tracks still clean them (count)"
     )
     box_margin_m: float = Field(0.3, ge=0, description="m, a track's box grown by this sideways and on top")
     floor_margin_m: float = Field(
-        0.3, ge=0, description="m, and by this below (the box height is noisy; feet and wheels touch the ground)"
+        0.3,
+        ge=0,
+        description="m, and by this below (the box height is noisy; feet and wheels touch the ground)",
     )
     position_std_k: float = Field(
         2.0, ge=0, description="boxes also grown by this many track position stds, where given (unitless)"
@@ -498,7 +502,9 @@ class MappingConfig(Section):
     delete_on_birth: bool = Field(
         True, description="on a track's first report, delete committed map voxels inside its box (bool)"
     )
-    residual: bool = Field(True, description="also remove by residual + free space, for what tracks miss (bool)")
+    residual: bool = Field(
+        True, description="also remove by residual + free space, for what tracks miss (bool)"
+    )
     established_sweeps: int = Field(
         3, ge=1, description="sweeps a map voxel needs before it explains new points (count)"
     )
@@ -514,7 +520,9 @@ class MappingConfig(Section):
     range_image_resolution_deg: float = Field(1.0, gt=0, description="deg, pixel of the range images")
     free_margin_m: float = Field(0.3, ge=0, description="m, a ray must pass a point by this to see it free")
     free_margin_per_m: float = Field(0.01, ge=0, description="m per m of range, added to free_margin_m")
-    min_free_sweeps: int = Field(2, ge=1, description="sweeps that must see a candidate free to remove it (count)")
+    min_free_sweeps: int = Field(
+        2, ge=1, description="sweeps that must see a candidate free to remove it (count)"
+    )
 
 
 class Config(Section):
