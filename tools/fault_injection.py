@@ -112,12 +112,12 @@ def rewrite(recording: Path, bag: Path, fault: Fault) -> None:
                     linear_acceleration=frame.imu.linear_acceleration[keep],
                 ),
             )
-            frame = fault(k, frame, len(frames))
-            if frame is None:
-                continue
-            out.write_sweep("/lidar/points", frame.sweep)
-            if len(frame.imu):
-                out.write_imu("/imu/data", frame.imu)
+            faulty = fault(k, frame, len(frames))
+            if faulty is not None:
+                out.write_sweep("/lidar/points", faulty.sweep)
+            imu = frame.imu if faulty is None else faulty.imu  # a lidar outage keeps the IMU
+            if len(imu):
+                out.write_imu("/imu/data", imu)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -32,6 +32,10 @@ if TYPE_CHECKING:
 #: Information of the loose constant-velocity tie between two lidar-only keyframes that no
 #: registration measured: 0.1 rad and 1 m standard deviations (rotation first, Pose3 order).
 LOOSE_TIE_INFORMATION = np.diag([0.1**-2] * 3 + [1.0**-2] * 3)
+#: While the IMU has stopped a keyframe's velocity gets a loose prior (m/s) and its bias stays
+#: the previous one's (m/s^2 and rad/s), so the states stay determined until it returns.
+STOPPED_IMU_VELOCITY_SIGMA_MPS = 2.0
+STOPPED_IMU_BIAS_SIGMA = 1e-3
 
 
 @dataclass
@@ -104,10 +108,16 @@ class LioGraph:
         self.isam.insert(X(j), gtsam.Pose3(np.asarray(T_map_lidar) @ self.T_lidar_imu))
         if lidar is not None:
             self.add_lidar(i, j, *lidar)
-        if self.use_imu and pim is not None:
+        if self.use_imu:
             self.isam.insert(V(j), np.asarray(velocity, dtype=np.float64))
             self.isam.insert(B(j), bias)
-            self.isam.add(imu_factors.imu_factor(i, j, pim))
+            if pim is not None:
+                self.isam.add(imu_factors.imu_factor(i, j, pim))
+            else:  # the IMU has stopped: keep V(j) and B(j) determined, loosely
+                sigma_v = gtsam.noiseModel.Isotropic.Sigma(3, STOPPED_IMU_VELOCITY_SIGMA_MPS)
+                self.isam.add(gtsam.PriorFactorVector(V(j), np.asarray(velocity, dtype=np.float64), sigma_v))
+                same = gtsam.noiseModel.Isotropic.Sigma(6, STOPPED_IMU_BIAS_SIGMA)
+                self.isam.add(gtsam.BetweenFactorConstantBias(B(i), B(j), gtsam.imuBias.ConstantBias(), same))
         self._size = j + 1
         return j
 

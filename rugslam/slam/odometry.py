@@ -195,6 +195,8 @@ class Odometry:
         self._pim: gtsam.PreintegratedCombinedMeasurements | None = None
         self._pim_end_ns = 0
         self._imu = ImuBridge(slam.imu_max_gap_s)
+        self.imu_stopped_sweeps = 0  # sweeps predicted without IMU because it had stopped
+        self._failures = 0  # consecutive failed registrations
         self._T_prev = np.eye(4)  # estimate at the previous sweep
         self._T_prev_imu = np.eye(4)  # IMU prediction at the previous sweep
         self._v_prev = np.zeros(3)
@@ -223,7 +225,8 @@ class Odometry:
         xyz_all = np.asarray(sweep.xyz, dtype=np.float64)[valid]
         keep = one_per_voxel(xyz_all, self.source_settings.voxel_m)  # before deskewing: own times
         xyz, times = xyz_all[keep], times_all[keep]
-        imu = self._imu.window(frame.imu) if self.use_imu else ImuSamples.empty()
+        imu = self._imu_for(frame.imu, sweep.stamp_ns) if self.use_imu else ImuSamples.empty()
+        deskew = self._deskews and len(imu) > 0  # never from a constant-velocity guess (see __init__)
         if self._nav is None:
             self._initialize(sweep.stamp_ns, imu)
             T_pred = self._nav.T_map_imu @ self.T_imu_lidar
@@ -234,10 +237,14 @@ class Odometry:
 
         # deskew: all points to the lidar frame at the sweep start
         motion = self._motion(sweep, imu, T_pred, v_pred, times)
-        source = motion.apply(xyz, times) if len(xyz) and self._deskews else xyz
+        source = motion.apply(xyz, times) if len(xyz) and deskew else xyz
         t1 = _timer()
 
-        outcome = self._register(source, T_pred, imu_known=self.use_imu and len(imu) > 0)
+        # the gyro vetoes registrations only while it is trustworthy: not across a held gap, and
+        # not after a run of failures (then the IMU state itself has drifted since the keyframe)
+        imu_trusted = len(imu) > 0 and self._imu.last_gap_s <= self.slam.imu_max_gap_s and self._failures < 3
+        outcome = self._register(source, T_pred, imu_known=self.use_imu and imu_trusted)
+        self._failures = 0 if outcome is None or outcome.ok else self._failures + 1
         reg = outcome.registration if outcome is not None else None
         T = reg.T_target_source if reg is not None else T_pred
         if reg is not None:
@@ -245,13 +252,13 @@ class Odometry:
         t2 = _timer()
 
         keyframe = self._is_keyframe(sweep.stamp_ns, T, reg, len(source))
-        clouds = self._keyframe_clouds(xyz_all, times_all, motion) if keyframe else None
+        clouds = self._keyframe_clouds(xyz_all, times_all, motion, deskew) if keyframe else None
         solve = keyframe and len(self._keyframes) > 0  # the first keyframe is the prior's X(0)
         if solve:
-            self._queue_state(T, v_pred, reg)
+            self._queue_state(T, v_pred, reg, imu_live=len(imu) > 0)
         t3 = _timer()
         return SweepEstimate(
-            sweep, valid, times_all, motion, self._deskews, T, T_imu, v_pred, reg, outcome, keyframe, solve,
+            sweep, valid, times_all, motion, deskew, T, T_imu, v_pred, reg, outcome, keyframe, solve,
             len(source), clouds,
             {"deskew": t1 - t0, "registration": t2 - t1, "graph": t3 - t2, "map": 0.0},
         )  # fmt: skip
@@ -400,16 +407,33 @@ class Odometry:
             )  # fmt: skip
         return outcome
 
-    def _queue_state(self, T: np.ndarray, v: np.ndarray, reg: Registration | None) -> None:
+    def _imu_for(self, samples: ImuSamples, stamp_ns: int) -> ImuSamples:
+        """The frame's IMU window, or none while the IMU has stopped (said once each time)."""
+        window = self._imu.window(samples)
+        if not self._imu.stale(samples, stamp_ns):
+            if self._imu.stopped_at_ns is not None:
+                log.warning("the IMU is back at %d ns: predicting with it again", stamp_ns)
+                self._imu.stopped_at_ns = None
+            return window
+        if self._imu.stopped_at_ns is None and self._nav is not None:
+            self._imu.stopped_at_ns = stamp_ns
+            log.warning(
+                "the IMU has stopped (no sample for %.1f s at %d ns): predicting with constant velocity "
+                "and not deskewing until it returns", self._imu.stale_s, stamp_ns,
+            )  # fmt: skip
+        self.imu_stopped_sweeps += 1
+        return ImuSamples.empty(samples.frame_id)
+
+    def _queue_state(self, T: np.ndarray, v: np.ndarray, reg: Registration | None, imu_live: bool) -> None:
         """The keyframe's state and factors, queued in the graph for the next solve."""
         last = self._keyframes.last
         T_i_j = np.linalg.inv(last.T_map_lidar) @ T
         lidar = None
         if reg is not None:
             lidar = (T_i_j, reg.information)
-        elif not self.use_imu:  # nothing else ties this state: a loose constant-velocity guess
+        elif not (self.use_imu and imu_live):  # nothing else ties this state: a loose guess
             lidar = (T_i_j, LOOSE_TIE_INFORMATION)
-        pim = self._pim if self.use_imu else None
+        pim = self._pim if self.use_imu and imu_live else None
         self.graph.add_keyframe(last.index, T, v, self._nav.bias, lidar, pim)
 
     def _add_keyframe(self, e: SweepEstimate) -> tuple[np.ndarray, np.ndarray]:
@@ -435,13 +459,13 @@ class Odometry:
         return T_opt, self._nav.velocity if self.use_imu else e.velocity
 
     def _keyframe_clouds(
-        self, xyz: np.ndarray, times: np.ndarray, motion: SweepMotion
+        self, xyz: np.ndarray, times: np.ndarray, motion: SweepMotion, deskew: bool
     ) -> tuple[np.ndarray, np.ndarray]:
         """A keyframe's deskewed sweep at the local map's resolution (registration targets) and
         at the export resolution (the raw map), both float32 in its lidar frame."""
         keep = one_per_voxel(xyz, self.slam.map_export_voxel_m)
         xyz, times = xyz[keep], times[keep]
-        if len(xyz) and self._deskews:
+        if len(xyz) and deskew:
             xyz = motion.apply(xyz, times)
         coarse = xyz[one_per_voxel(xyz, self.settings.voxel_m)]
         return coarse.astype(np.float32), xyz.astype(np.float32)

@@ -155,6 +155,7 @@ class Verifier:
     def __init__(self, settings: CheckSettings):
         self.settings = settings
         self._history: list[float] = []
+        self._failing = 0  # consecutive failed sweeps
 
     @property
     def bar(self) -> float:
@@ -213,6 +214,8 @@ class Verifier:
         guesses = self._guesses(T_pred, T_prev)
         if best is not None and best.aligned_fraction >= self.bar:
             guesses = guesses[:1]  # aligned well but the IMU disagrees: a turned guess will not help
+        if self._failing >= 3:
+            guesses = guesses[:1]  # a run of failures: the prediction itself is lost, turns cost
         for T_init in guesses:
             attempts += 1
             found = self._attempt(source, points, target, T_init, threshold_m, T_prev, R_imu)
@@ -222,6 +225,19 @@ class Verifier:
                 best = found
             if self._passes(found) and found.aligned_fraction >= self._typical():
                 break  # as good as the recent sweeps: no need to try the rest
+        if best is None or not self._passes(best):  # far off (after a gap): wide, then tight
+            for T_init in (T_pred, T_prev):
+                attempts += 2
+                wide = self._attempt(source, points, target, T_init, 3.0 * threshold_m, T_prev, R_imu)
+                if wide is None:
+                    continue
+                found = self._attempt(
+                    source, points, target, wide.registration.T_target_source, threshold_m, T_prev, R_imu
+                )
+                if found is not None and (best is None or self._better(found, best)):
+                    best = found
+                if found is not None and self._passes(found):
+                    break
         ok = best is not None and self._passes(best)
         return self._done(Outcome(best, ok, ok, attempts))
 
@@ -229,6 +245,7 @@ class Verifier:
         return float(np.median(self._history)) if self._history else 1.0
 
     def _done(self, outcome: Outcome) -> Outcome:
+        self._failing = 0 if outcome.ok else self._failing + 1
         if outcome.ok:
             self._history = [*self._history[-(self.HISTORY - 1) :], outcome.verified.aligned_fraction]
         return outcome
