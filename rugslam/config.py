@@ -235,6 +235,9 @@ class SlamConfig(Section):
         description="unitless, a registration is degenerate when its weakest translation direction has "
         "less than this share of the strongest one's information (corridors, open fields)",
     )
+    recovery: bool = Field(
+        True, description="register a failed sweep again from other starting guesses (bool; off to compare)"
+    )
     recovery_yaw_step_rad: float = Field(
         0.35, ge=0, description="rad, yaw step of the recovery's extra starting guesses (0 = none)"
     )

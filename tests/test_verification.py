@@ -74,7 +74,7 @@ def test_a_prediction_40_degrees_off_is_recovered(scene):
 
 def test_without_recovery_the_sweep_fails_instead_of_passing(scene):
     target, source, truth = scene
-    verifier = Verifier(_settings(recovery_yaw_step_rad=0.0))
+    verifier = Verifier(_settings(recovery=False))
     prepared = Target(source, RegistrationSettings(voxel_m=0.5), downsample=False)
     assert verifier.run(prepared, source, target, truth, truth, threshold_m=1.0).ok  # the run so far
     outcome = verifier.run(prepared, source, target, np.eye(4), np.eye(4), threshold_m=1.0)

@@ -274,6 +274,8 @@ slam:
   registration_max_imu_disagreement_rad: 0.05
   # unitless, a registration is degenerate when its weakest translation direction has less than this share of the strongest one's information (corridors, open fields)
   registration_degenerate_ratio: 0.001
+  # register a failed sweep again from other starting guesses (bool; off to compare)
+  recovery: true
   # rad, yaw step of the recovery's extra starting guesses (0 = none)
   recovery_yaw_step_rad: 0.35
   # rad, largest yaw turn the recovery tries either way

@@ -55,6 +55,7 @@ class CheckSettings:
             degenerate_ratio=slam.registration_degenerate_ratio,
             recovery_yaw_step_rad=slam.recovery_yaw_step_rad,
             recovery_max_yaw_rad=slam.recovery_max_yaw_rad,
+            recovery=slam.recovery,
         )
 
     check_distance_m: float
@@ -65,6 +66,7 @@ class CheckSettings:
     degenerate_ratio: float
     recovery_yaw_step_rad: float
     recovery_max_yaw_rad: float
+    recovery: bool = True
 
 
 @dataclass(frozen=True)
@@ -210,6 +212,8 @@ class Verifier:
         best = self._attempt(source, points, target, T_pred, threshold_m, T_prev, R_imu)
         if best is not None and self._passes(best):
             return self._done(Outcome(best, True, False, 1))
+        if not self.settings.recovery:
+            return self._done(Outcome(best, False, False, 1))
         attempts = 1
         guesses = self._guesses(T_pred, T_prev)
         if best is not None and best.aligned_fraction >= self.bar:
