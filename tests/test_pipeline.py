@@ -163,3 +163,11 @@ def test_readme_library_example_runs(recording, capsys):
     gt = read_tum(recording / "ground_truth" / "lidar_poses_tum.txt")
     assert evaluate(namespace["trajectory"], gt).ate.rmse < 0.025
     assert "[[" in capsys.readouterr().out  # the 4x4 pose was printed
+
+
+def test_the_same_bag_twice_gives_the_same_outputs(recording, tmp_path, capsys):
+    for name in ("a", "b"):
+        args = ["map", str(recording / "bag"), "-o", str(tmp_path / name), "-q", "--max-frames", "20"]
+        assert main(args) == 0
+    for file in ("poses_tum.txt", "tracks.csv", "static_map.pcd", "labels/000010.label"):
+        assert (tmp_path / "a" / file).read_bytes() == (tmp_path / "b" / file).read_bytes(), file
