@@ -29,10 +29,13 @@ from rugslam.mapping.export import write_pcd
 from rugslam.results import Results
 from rugslam.slam.odometry import STAGES as ODOMETRY_STAGES
 from rugslam.slam.odometry import SweepResult
-from rugslam.types import TrackReport, class_name
+from rugslam.types import NS_PER_S, Futures, TrackReport, class_name
 
 #: The stages timed per sweep: the odometry's, then the pipeline's.
-STAGES = (*ODOMETRY_STAGES, "detection", "tracking", "clean")
+STAGES = (*ODOMETRY_STAGES, "detection", "tracking", "prediction", "clean")
+
+#: The columns of futures.csv: each confirmed track's predicted positions, every step ahead.
+FUTURE_COLUMNS = ("stamp_ns", "track_id", "horizon_s", "x", "y", "z")
 
 #: The columns of tracks.csv: one row per confirmed track per sweep, in ``map``.
 TRACK_COLUMNS = (
@@ -60,6 +63,7 @@ TIMING_COLUMNS = (
 RUN_FILES = (
     "poses_tum.txt",
     "tracks.csv",
+    "futures.csv",
     "poses_kitti.txt",
     "static_map.pcd",
     "raw_map.pcd",
@@ -88,6 +92,18 @@ def write_run(folder: Path, results: Results, cfg: Config, summary: dict | None 
     write_config(cfg, staged / "config.yaml")
     atomic_write_text(staged / "timing.csv", timing_csv(results.sweeps))
     atomic_write_text(staged / "tracks.csv", tracks_csv(results.tracks))
+    atomic_write_text(staged / "futures.csv", futures_csv(results.futures))
+
+
+def futures_csv(futures: Sequence[Futures]) -> str:
+    """CSV text of FUTURE_COLUMNS, in ``map`` (m), horizons in s after the sweep's stamp."""
+    rows = [",".join(FUTURE_COLUMNS)]
+    for f in futures:
+        step_s = f.step_ns / NS_PER_S
+        for i, track_id in enumerate(f.track_ids.tolist()):
+            for k, (x, y, z) in enumerate(f.selected[i, :, :3].tolist()):
+                rows.append(f"{f.stamp_ns},{track_id},{(k + 1) * step_s:.2f},{x:.3f},{y:.3f},{z:.3f}")
+    return "\n".join(rows) + "\n"
 
 
 def tracks_csv(reports: Sequence[TrackReport]) -> str:

@@ -33,6 +33,7 @@ from rugslam.io.output_set import OutputSet, check_output_dir
 from rugslam.io.plausibility import InputReport, check_inputs
 from rugslam.mapping.removal import StaticMapper
 from rugslam.objects.detection.lidar import LidarDetector
+from rugslam.objects.prediction.track_futures import TrackFutures
 from rugslam.objects.tracking.fusion import FusionTracker
 from rugslam.results import Results
 from rugslam.slam.deskew import SweepMotion
@@ -146,8 +147,10 @@ class Pipeline:
         # the object stages: detection in the lidar frame, tracking in map with the estimated pose
         self.detector = LidarDetector(cfg.detection) if objects else None
         self.tracker = FusionTracker(cfg.tracking) if objects else None
+        self.predictor = TrackFutures(cfg.prediction) if objects else None
         self.sweeps: list[SweepResult] = []
         self.tracks: list[TrackReport] = []  # per sweep, the confirmed tracks (when objects run)
+        self.futures: list[Futures] = []  # per sweep with tracks, their predicted positions
 
     @staticmethod
     def from_bag(bag: BagReader, cfg: Config | None = None, objects: bool = True) -> Pipeline:
@@ -186,8 +189,13 @@ class Pipeline:
             result.tracks = self.tracker.step(result.detections, result.T_map_lidar)  # in map
             self.tracks.append(result.tracks)
             t2 = time.perf_counter()
+            result.futures = self.predictor.update(result.tracks)  # MANTRA + KF, or KF alone
+            if result.futures is not None:
+                self.futures.append(_light(result.futures, result.stamp_ns))
+            t3 = time.perf_counter()
             sweep.timing_ms["detection"] = 1e3 * (t1 - t0)
             sweep.timing_ms["tracking"] = 1e3 * (t2 - t1)
+            sweep.timing_ms["prediction"] = 1e3 * (t3 - t2)
         t0 = time.perf_counter()
         result.labels = self._clean(result)  # dynamic points out, static map in
         sweep.timing_ms["clean"] = 1e3 * (time.perf_counter() - t0)
@@ -223,8 +231,17 @@ class Pipeline:
             raw_map_intensity=self.mapper.raw_intensities(),
             static_map_intensity=self.mapper.static_intensities(),
             tracks=list(self.tracks),
+            futures=list(self.futures),
             _odometry=self.odometry,
         )
+
+
+def _light(futures: Futures, stamp_ns: int) -> Futures:
+    """What a run keeps of one sweep's futures: the selected ones (float32), stamped."""
+    return Futures(
+        futures.track_ids, futures.step_ns, futures.selected.astype(np.float32),
+        np.zeros((len(futures.track_ids), 0, 0, 0), np.float32), futures.from_kf, stamp_ns,
+    )  # fmt: skip
 
 
 @dataclass

@@ -15,7 +15,7 @@ import numpy as np
 
 from rugslam.errors import RugslamError
 from rugslam.geometry import interpolate_pose
-from rugslam.types import TrackReport, Trajectory
+from rugslam.types import Futures, TrackReport, Trajectory
 
 if TYPE_CHECKING:
     from rugslam.slam.odometry import Odometry, SweepResult
@@ -38,6 +38,7 @@ class Results:
     raw_map_intensity: np.ndarray | None = None  # (M,) mean intensity per voxel
     static_map_intensity: np.ndarray | None = None
     tracks: list[TrackReport] = field(default_factory=list)  # per sweep, confirmed tracks in map
+    futures: list[Futures] = field(default_factory=list)  # per sweep with tracks, their futures in map
     _odometry: Odometry | None = field(default=None, repr=False)  # IMU-rate poses while in memory
 
     def __len__(self) -> int:

@@ -202,6 +202,7 @@ class Futures:
     selected: np.ndarray  # (N, F, D) metres: the prediction (MANTRA candidate nearest the Kalman filter)
     candidates: np.ndarray  # (N, K, F, D) metres, most similar memory first
     from_kf: np.ndarray  # (N,) bool: history too short for MANTRA, the Kalman filter predicted alone
+    stamp_ns: int | None = None  # the present the futures start from, where known
 
 
 @dataclass

@@ -59,6 +59,13 @@ def test_map_writes_every_output(mapped, recording, capsys):
     table = np.array([[float(v) for v in r.split(",")] for r in rows[1:]])
     assert table[1:, TIMING_COLUMNS.index("registered")].all()  # every sweep after the first
     assert table[0, TIMING_COLUMNS.index("keyframe")] == 1
+    tracks = (out / "tracks.csv").read_text().splitlines()
+    assert tracks[0] == "stamp_ns,track_id,class,state,x,y,z,length,width,height,yaw,vx,vy,vz,score"
+    futures = (out / "futures.csv").read_text().splitlines()
+    assert futures[0] == "stamp_ns,track_id,horizon_s,x,y,z"
+    if len(futures) > 1:  # every 0.1 s up to 4 s for each track at each sweep
+        horizons = {row.split(",")[2] for row in futures[1:]}
+        assert horizons == {f"{0.1 * k:.2f}" for k in range(1, 41)}
     summary = json.loads((out / "summary.json").read_text())
     assert summary["sweeps"] == len(gt) and summary["failed_registrations"] == 0 and not summary["warnings"]
     assert summary["stage_ms"]["registration"]["mean"] > 0 and len(summary["config_sha256"]) == 64

@@ -1,0 +1,64 @@
+"""Futures of a run's confirmed tracks at every sweep: what `rugslam map` writes to futures.csv.
+
+Each track's history is its box centres in ``map`` at the sweeps that reported it. Histories
+are resampled in time to the predictor's rate (``prediction.hz``, 10 Hz by default: whatever
+the lidar's rate, the futures come every 0.1 s) and predicted ``prediction.future_steps``
+steps ahead (4 s) by the configured predictor: MANTRA + Kalman filter with a model
+(``prediction.model_dir``), the Kalman filter alone without one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rugslam.config import PredictionConfig
+from rugslam.types import NS_PER_S, Futures, TrackReport
+
+#: s of history kept per track (MANTRA reads 2 s at 10 Hz); a track unseen this long is dropped
+HISTORY_S = 10.0
+
+
+@dataclass
+class _History:
+    stamps_ns: list[int] = field(default_factory=list)
+    centres: list[np.ndarray] = field(default_factory=list)
+
+
+class TrackFutures:
+    """Keeps the tracks' histories and predicts their futures, sweep by sweep."""
+
+    def __init__(self, cfg: PredictionConfig):
+        from rugslam.objects.prediction.predictor import Predictor  # torch: only when objects run
+
+        self.cfg = cfg
+        self.predictor = Predictor.from_config(cfg)
+        self.step_ns = int(round(NS_PER_S / self.predictor.hz))
+        self._tracks: dict[int, _History] = {}
+
+    def update(self, report: TrackReport) -> Futures | None:
+        """Add the sweep's tracks to their histories; the futures of those reported (None: none)."""
+        for i, track_id in enumerate(report.ids.tolist()):
+            h = self._tracks.setdefault(int(track_id), _History())
+            h.stamps_ns.append(report.stamp_ns)
+            h.centres.append(np.asarray(report.boxes[i, :3], float))
+        oldest = report.stamp_ns - int(HISTORY_S * NS_PER_S)
+        for track_id in [t for t, h in self._tracks.items() if h.stamps_ns[-1] < oldest]:
+            del self._tracks[track_id]
+        if len(report.ids) == 0:
+            return None
+        ids = [int(t) for t in report.ids]
+        return self.predictor.predict([self._resampled(self._tracks[t], oldest) for t in ids], ids, k=1)
+
+    def _resampled(self, h: _History, oldest_ns: int) -> np.ndarray:
+        """(L, 3) the history at the predictor's rate, ending at its newest point."""
+        keep = [k for k, s in enumerate(h.stamps_ns) if s >= oldest_ns]
+        h.stamps_ns = [h.stamps_ns[k] for k in keep]
+        h.centres = [h.centres[k] for k in keep]
+        stamps = np.array(h.stamps_ns, np.int64)
+        centres = np.array(h.centres)
+        if len(stamps) == 1:
+            return centres
+        times = stamps[-1] - np.arange(0, stamps[-1] - stamps[0] + 1, self.step_ns)[::-1]
+        return np.column_stack([np.interp(times, stamps, centres[:, a]) for a in range(3)])
