@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rugslam.config import MappingConfig, default
 from rugslam.mapping.static_map import points_in_boxes
 from rugslam.types import NS_PER_S, Futures, TrackedObject
 
@@ -33,14 +34,14 @@ __all__ = ["BoxSettings", "TrackBoxes", "TrackHistory", "points_in_boxes"]
 class BoxSettings:
     """How far boxes reach in time and space (see the module doc); all from MappingConfig."""
 
-    box_margin_m: float = 0.3
-    floor_margin_m: float = 0.3
-    position_std_k: float = 2.0
-    backward_horizon_s: float = 0.5
-    forward_horizon_s: float = 1.0
-    extrapolation_growth_mps: float = 0.5
-    remove_stationary: bool = True
-    stationary_travel_m: float = 0.5
+    box_margin_m: float = default(MappingConfig, "box_margin_m")
+    floor_margin_m: float = default(MappingConfig, "floor_margin_m")
+    position_std_k: float = default(MappingConfig, "position_std_k")
+    backward_horizon_s: float = default(MappingConfig, "backward_horizon_s")
+    forward_horizon_s: float = default(MappingConfig, "forward_horizon_s")
+    extrapolation_growth_mps: float = default(MappingConfig, "extrapolation_growth_mps")
+    remove_stationary: bool = default(MappingConfig, "remove_stationary")
+    stationary_travel_m: float = default(MappingConfig, "stationary_travel_m")
 
 
 @dataclass
