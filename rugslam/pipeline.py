@@ -237,11 +237,10 @@ class Pipeline:
 
 
 def _light(futures: Futures, stamp_ns: int) -> Futures:
-    """What a run keeps of one sweep's futures: the selected ones (float32), stamped."""
-    return Futures(
-        futures.track_ids, futures.step_ns, futures.selected.astype(np.float32),
-        np.zeros((len(futures.track_ids), 0, 0, 0), np.float32), futures.from_kf, stamp_ns,
-    )  # fmt: skip
+    """What a run keeps of one sweep's futures: the selected ones (float32, the only candidate
+    kept is the selection itself, a view), stamped."""
+    selected = futures.selected.astype(np.float32)
+    return Futures(futures.track_ids, futures.step_ns, selected, selected[:, None], futures.from_kf, stamp_ns)
 
 
 @dataclass
@@ -253,8 +252,11 @@ class MapRun:
     results: Results | None = None
     wall_s: float = 0.0
     interrupted: bool = False
-    sweeps: list[SweepResult] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # implausible motion, input findings
+
+    @property
+    def sweeps(self) -> list[SweepResult]:
+        return self.results.sweeps if self.results else []
 
     @property
     def length_m(self) -> float:
@@ -315,15 +317,15 @@ class MapRun:
 
     @property
     def failed_registrations(self) -> int:
-        return sum(1 for s in self.sweeps[1:] if not s.registered)
+        return self.results.failed_registrations if self.results else 0
 
     @property
     def recovered_registrations(self) -> int:
-        return sum(1 for s in self.sweeps if s.recovered)
+        return self.results.recovered_registrations if self.results else 0
 
     @property
     def degenerate_registrations(self) -> int:
-        return sum(1 for s in self.sweeps if s.degenerate)
+        return self.results.degenerate_registrations if self.results else 0
 
     @property
     def sweeps_per_s(self) -> float:
@@ -420,8 +422,7 @@ def run_map(
                     run.interrupted = True
             run.interrupted = run.interrupted or stop.requested
             run.wall_s = time.perf_counter() - started
-            run.sweeps = pipeline.sweeps
-            _check_something_mapped(bag_path, run.sweeps)
+            _check_something_mapped(bag_path, pipeline.sweeps)
             # a first Ctrl-C while writing waits for the set to be whole; a second abandons it
             # (the previous set stays, the staging folder is removed)
             with graceful_interrupt() as stop_writing:

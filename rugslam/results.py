@@ -49,6 +49,16 @@ class Results:
         """Sweeps after the first whose registration failed (the IMU prediction carried them)."""
         return sum(1 for s in self.sweeps[1:] if not s.registered)
 
+    @property
+    def recovered_registrations(self) -> int:
+        """Sweeps whose first registration failed and another starting guess passed."""
+        return sum(1 for s in self.sweeps if s.recovered)
+
+    @property
+    def degenerate_registrations(self) -> int:
+        """Sweeps whose registration left a translation direction barely constrained."""
+        return sum(1 for s in self.sweeps if s.degenerate)
+
     def raw_map(self) -> np.ndarray:
         """(M, 3) m: every registered point in ``map``, one centroid per export voxel."""
         return self.raw_map_points

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
 import pytest
 from odometry_sim import small_recording
 
@@ -14,6 +13,7 @@ from rugslam.eval.trajectory import evaluate
 from rugslam.io.bag_reader import open_bag
 from rugslam.io.bag_writer import BagWriter
 from rugslam.io.frames import iter_frames
+from rugslam.io.plausibility import first_imu, gravity_tracking_error_deg
 from rugslam.io.poses import read_tum
 from rugslam.types import ImuSamples
 
@@ -82,8 +82,10 @@ def test_a_late_imu_clock_is_reported(recording, tmp_path, caplog):
     assert "io.imu_time_offset_s: -0.7" in caplog.text
 
 
-def test_gyro_units_check_uses_the_median(recording, tmp_path):
-    """A robot that turns fast now and then (0.3 rad/s median here) is not mistaken for deg/s."""
+def test_gravity_tracking_tells_rad_from_deg(recording):
+    """The gyro check's evidence on the untouched recording: read as given (rad/s) the gyro keeps
+    gravity where the accelerometer sees it; made 57 times faster, it does not."""
     with open_bag(recording / "bag") as bag:
-        frame = next(iter_frames(bag, "/lidar/points", "/imu/data"))
-    assert np.median(np.linalg.norm(frame.imu.angular_velocity, axis=1)) < 10.0
+        samples = first_imu(bag, "/imu/data")
+    as_given = gravity_tracking_error_deg(samples, 1.0)
+    assert as_given < 10.0 and gravity_tracking_error_deg(samples, 57.29578) > 2.0 * as_given

@@ -166,11 +166,16 @@ def test_box_interpolation_extrapolation_and_futures():
     np.testing.assert_allclose(b[:, :2], [[0.2, 0.1], [0.2, 0.2]])
 
 
-def test_real_street_scans_keep_their_walls_cars_and_road(shared_data):
-    """Six real KITTI scans of a street with parked cars, no tracks: the residual test may only
-    take a sliver (a car driving ahead), never the static street."""
-    from rugslam.mapping.kitti_scans import clean_scans
+def test_real_street_scans_keep_their_walls_cars_and_road(shared_data, tmp_path):
+    """Real KITTI scans of a street with parked cars through `rugslam map`, no tracks: the
+    residual test may only take a sliver (a car driving ahead), never the static street."""
+    import sys
 
-    clouds, dynamic, _ = clean_scans(shared_data / "kitti_scans", count=4)
-    assert len(clouds) == 4
-    assert all(d.mean() < 0.002 for d in dynamic)
+    from conftest import REPO
+
+    sys.path.insert(0, str(REPO / "tools"))
+    from kitti_scans_clean import MOVING, map_kitti_scans
+
+    _, clouds, labels = map_kitti_scans(shared_data / "kitti_scans", tmp_path, count=4)
+    assert len(clouds) == 4 and all(len(c) == len(lab) for c, lab in zip(clouds, labels, strict=True))
+    assert all((lab == MOVING).mean() < 0.002 for lab in labels)

@@ -58,7 +58,8 @@ def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
     stamps, kiss_poses, stage_ms = [], [], []
     wall = {"rugslam": 0.0, "kiss-icp": 0.0, "decode": 0.0}
     with open_bag(recording / "bag") as bag:
-        pipeline = Pipeline.from_bag(bag, cfg)
+        pipeline = Pipeline.from_bag(bag, cfg, objects=False)
+        odometry = pipeline.odometry
         kiss = kiss_icp(cfg)
         frames = pipeline.frames(bag)
         while True:
@@ -67,7 +68,7 @@ def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
             t1 = time.perf_counter()
             if frame is None:
                 break
-            result = pipeline.step(frame)
+            result = odometry.process(frame)  # the odometry alone: no detection, no cleaning
             t2 = time.perf_counter()
             kiss.register_frame(frame.sweep.xyz, frame.sweep.time.astype(np.float64))
             t3 = time.perf_counter()
@@ -77,10 +78,9 @@ def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
             stamps.append(frame.sweep.stamp_ns)
             kiss_poses.append(kiss.last_pose.copy())
             stage_ms.append([result.timing_ms[s] for s in STAGES])
-    results = pipeline.results()
     n = len(stamps)
     estimates = {
-        "rugslam": results.trajectory,
+        "rugslam": odometry.trajectory(),
         "kiss-icp": Trajectory(np.array(stamps, np.int64), np.array(kiss_poses)),
     }
     rows = {}
@@ -103,8 +103,8 @@ def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
         {f"{s}_ms": float(v) for s, v in zip(STAGES, np.mean(stage_ms, axis=0), strict=True)}
     )
     rows["rugslam"]["decode_ms"] = 1e3 * wall["decode"] / n
-    rows["rugslam"]["keyframes"] = len(results.keyframes)
-    rows["rugslam"]["loops"] = results.loop_closures
+    rows["rugslam"]["keyframes"] = len(odometry.keyframe_list)
+    rows["rugslam"]["loops"] = len(odometry.loop_closures)
     return rows
 
 

@@ -21,11 +21,12 @@ from pathlib import Path
 
 import numpy as np
 import small_gicp
+from kitti_scans_clean import map_kitti_scans  # tools/, beside this script
 
 from rugslam.config import Config
 from rugslam.eval.trajectory import evaluate
 from rugslam.geometry import rotation_angle
-from rugslam.io.kitti_scans import read_kitti_scan, write_scans_bag
+from rugslam.io.kitti_scans import read_kitti_scan
 from rugslam.io.poses import read_tum
 from rugslam.pipeline import run_map
 
@@ -71,12 +72,8 @@ def plain_scan_to_scan(scans: list[Path]) -> list[np.ndarray]:
 
 def kitti(data: Path, work: Path) -> dict:
     scans = sorted((data / "kitti_scans").glob("*.bin"))
-    bag = work / "kitti_scans_bag"
-    if not bag.exists():
-        write_scans_bag(scans, bag)
-    out = work / "kitti"
-    run_map(bag, out, Config())
-    est = read_tum(out / "poses_tum.txt").poses
+    map_kitti_scans(data / "kitti_scans", work / "kitti", objects=True)  # as `rugslam map` runs
+    est = read_tum(work / "kitti" / "map" / "poses_tum.txt").poses
     ours = [np.linalg.inv(a) @ b for a, b in zip(est[:-1], est[1:], strict=True)]
     trans_cm, rot_deg = [], []
     for T_ours, T_ref in zip(ours, plain_scan_to_scan(scans), strict=True):

@@ -63,7 +63,7 @@ class InputReport:
 
 def check_inputs(bag: BagReader, lidar_topic: str, imu_topic: str | None, io) -> InputReport:
     """Measure the first sweeps and IMU samples; raise InputUnitsError where units are wrong."""
-    stamps, span = _first_sweeps(bag, lidar_topic)
+    stamps, span = first_sweeps(bag, lidar_topic)
     ratio = None
     if span is not None and len(stamps) >= 2:
         period_s = (stamps[1] - stamps[0]) / NS_PER_S
@@ -73,7 +73,7 @@ def check_inputs(bag: BagReader, lidar_topic: str, imu_topic: str | None, io) ->
     accel = gyro = gap = None
     warnings: list[str] = []
     if imu_topic is not None:
-        samples = _first_imu(bag, imu_topic)
+        samples = first_imu(bag, imu_topic)
         if samples:
             imu_stamps = np.array([s[0] for s in samples], np.int64)
             gyro = float(np.median(np.linalg.norm([s[1] for s in samples], axis=1))) * io.imu_gyro_scale
@@ -147,7 +147,7 @@ def _check_gyro(samples: list[tuple[int, np.ndarray, np.ndarray]], io) -> None:
         )
 
 
-def _first_sweeps(bag: BagReader, topic: str, count: int = 2) -> tuple[list[int], float | None]:
+def first_sweeps(bag: BagReader, topic: str, count: int = 2) -> tuple[list[int], float | None]:
     """Stamps (ns) of the first sweeps and the first timed sweep's per-point time span (as stored)."""
     stamps: list[int] = []
     span = None
@@ -163,7 +163,7 @@ def _first_sweeps(bag: BagReader, topic: str, count: int = 2) -> tuple[list[int]
     return stamps, span
 
 
-def _first_imu(bag: BagReader, topic: str) -> list[tuple[int, np.ndarray, np.ndarray]]:
+def first_imu(bag: BagReader, topic: str) -> list[tuple[int, np.ndarray, np.ndarray]]:
     samples = []
     for _, _, msg in bag.messages([topic]):
         try:

@@ -27,20 +27,13 @@ class ImuBridge:
         self.max_gap_s = max_gap_s
         self.stale_s = stale_s
         self._last: ImuSamples | None = None
-        self.stopped_at_ns: int | None = None  # the last sample's stamp while the IMU is stopped
+        self.stopped = False  # no sample for stale_s while the lidar goes on
         self.last_gap_s = 0.0  # s, the longest gap bridged in the last window
 
-    def stale(self, imu: ImuSamples, stamp_ns: int) -> bool:
-        """True when ``imu`` (a frame's samples) brings nothing newer than ``stale_s`` before
-        ``stamp_ns``: the IMU has stopped (or paused) while the lidar goes on."""
-        newest = int(imu.stamps_ns.max()) if len(imu) else None
-        if self._last is not None:
-            held = int(self._last.stamps_ns[-1])
-            newest = held if newest is None else max(newest, held)
-        return newest is not None and (stamp_ns - newest) / NS_PER_S > self.stale_s
-
-    def window(self, imu: ImuSamples) -> ImuSamples:
-        """This frame's finite samples with the newest earlier sample in front."""
+    def window(self, imu: ImuSamples, stamp_ns: int) -> ImuSamples:
+        """This frame's finite samples with the newest earlier sample in front; none while the
+        IMU has stopped (its newest sample more than ``stale_s`` before the sweep at
+        ``stamp_ns``), said once when it stops and once when it is back."""
         ok = np.all(np.isfinite(imu.angular_velocity), axis=1) & np.all(
             np.isfinite(imu.linear_acceleration), axis=1
         )
@@ -62,4 +55,15 @@ class ImuBridge:
             self._last = ImuSamples(
                 window.stamps_ns[-1:], window.angular_velocity[-1:], window.linear_acceleration[-1:]
             )
-        return window
+        silent_s = (stamp_ns - int(self._last.stamps_ns[-1])) / NS_PER_S if self._last is not None else 0.0
+        stopped = silent_s > self.stale_s
+        if stopped != self.stopped:
+            self.stopped = stopped
+            if stopped:
+                log.warning(
+                    "the IMU has stopped (no sample for %.1f s at %d ns): predicting with constant "
+                    "velocity and not deskewing until it returns", self.stale_s, stamp_ns,
+                )  # fmt: skip
+            else:
+                log.warning("the IMU is back at %d ns: predicting with it again", stamp_ns)
+        return ImuSamples.empty(imu.frame_id) if stopped else window

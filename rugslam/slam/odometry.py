@@ -195,8 +195,6 @@ class Odometry:
         self._pim: gtsam.PreintegratedCombinedMeasurements | None = None
         self._pim_end_ns = 0
         self._imu = ImuBridge(slam.imu_max_gap_s)
-        self.imu_stopped_sweeps = 0  # sweeps predicted without IMU because it had stopped
-        self._failures = 0  # consecutive failed registrations
         self._T_prev = np.eye(4)  # estimate at the previous sweep
         self._T_prev_imu = np.eye(4)  # IMU prediction at the previous sweep
         self._v_prev = np.zeros(3)
@@ -225,7 +223,7 @@ class Odometry:
         xyz_all = np.asarray(sweep.xyz, dtype=np.float64)[valid]
         keep = one_per_voxel(xyz_all, self.source_settings.voxel_m)  # before deskewing: own times
         xyz, times = xyz_all[keep], times_all[keep]
-        imu = self._imu_for(frame.imu, sweep.stamp_ns) if self.use_imu else ImuSamples.empty()
+        imu = self._imu.window(frame.imu, sweep.stamp_ns) if self.use_imu else ImuSamples.empty()
         deskew = self._deskews and len(imu) > 0  # never from a constant-velocity guess (see __init__)
         if self._nav is None:
             self._initialize(sweep.stamp_ns, imu)
@@ -242,9 +240,9 @@ class Odometry:
 
         # the gyro vetoes registrations only while it is trustworthy: not across a held gap, and
         # not after a run of failures (then the IMU state itself has drifted since the keyframe)
-        imu_trusted = len(imu) > 0 and self._imu.last_gap_s <= self.slam.imu_max_gap_s and self._failures < 3
+        held_gap = self._imu.last_gap_s > self.slam.imu_max_gap_s
+        imu_trusted = len(imu) > 0 and not held_gap and self.verifier.failing < 3
         outcome = self._register(source, T_pred, imu_known=self.use_imu and imu_trusted)
-        self._failures = 0 if outcome is None or outcome.ok else self._failures + 1
         reg = outcome.registration if outcome is not None else None
         T = reg.T_target_source if reg is not None else T_pred
         if reg is not None:
@@ -406,23 +404,6 @@ class Odometry:
                 outcome.attempts, aligned,
             )  # fmt: skip
         return outcome
-
-    def _imu_for(self, samples: ImuSamples, stamp_ns: int) -> ImuSamples:
-        """The frame's IMU window, or none while the IMU has stopped (said once each time)."""
-        window = self._imu.window(samples)
-        if not self._imu.stale(samples, stamp_ns):
-            if self._imu.stopped_at_ns is not None:
-                log.warning("the IMU is back at %d ns: predicting with it again", stamp_ns)
-                self._imu.stopped_at_ns = None
-            return window
-        if self._imu.stopped_at_ns is None and self._nav is not None:
-            self._imu.stopped_at_ns = stamp_ns
-            log.warning(
-                "the IMU has stopped (no sample for %.1f s at %d ns): predicting with constant velocity "
-                "and not deskewing until it returns", self._imu.stale_s, stamp_ns,
-            )  # fmt: skip
-        self.imu_stopped_sweeps += 1
-        return ImuSamples.empty(samples.frame_id)
 
     def _queue_state(self, T: np.ndarray, v: np.ndarray, reg: Registration | None, imu_live: bool) -> None:
         """The keyframe's state and factors, queued in the graph for the next solve."""

@@ -157,7 +157,7 @@ class Verifier:
     def __init__(self, settings: CheckSettings):
         self.settings = settings
         self._history: list[float] = []
-        self._failing = 0  # consecutive failed sweeps
+        self.failing = 0  # consecutive failed sweeps
 
     @property
     def bar(self) -> float:
@@ -218,7 +218,7 @@ class Verifier:
         guesses = self._guesses(T_pred, T_prev)
         if best is not None and best.aligned_fraction >= self.bar:
             guesses = guesses[:1]  # aligned well but the IMU disagrees: a turned guess will not help
-        if self._failing >= 3:
+        if self.failing >= 3:
             guesses = guesses[:1]  # a run of failures: the prediction itself is lost, turns cost
         for T_init in guesses:
             attempts += 1
@@ -249,7 +249,7 @@ class Verifier:
         return float(np.median(self._history)) if self._history else 1.0
 
     def _done(self, outcome: Outcome) -> Outcome:
-        self._failing = 0 if outcome.ok else self._failing + 1
+        self.failing = 0 if outcome.ok else self.failing + 1
         if outcome.ok:
             self._history = [*self._history[-(self.HISTORY - 1) :], outcome.verified.aligned_fraction]
         return outcome
