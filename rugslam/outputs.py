@@ -62,9 +62,9 @@ TIMING_COLUMNS = (
 #: The files every run writes.
 RUN_FILES = (
     "poses_tum.txt",
+    "poses_kitti.txt",
     "tracks.csv",
     "futures.csv",
-    "poses_kitti.txt",
     "static_map.pcd",
     "raw_map.pcd",
     "labels/",
