@@ -92,6 +92,9 @@ class IoConfig(Section):
     check_inputs: bool = Field(
         True, description="refuse inputs whose units look wrong before the run (bool; off to force)"
     )
+    prefetch_frames: int = Field(
+        2, ge=0, description="sweeps decoded ahead in a second thread (count; 0 = none)"
+    )
 
 
 #: ``prediction.model_dir`` naming the model shipped with the package, not a folder

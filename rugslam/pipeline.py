@@ -17,6 +17,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -31,6 +32,7 @@ from rugslam.io.bag_reader import BagReader, open_bag
 from rugslam.io.frames import SensorTopics, SensorUnits, find_topics, iter_frames
 from rugslam.io.output_set import check_output_dir
 from rugslam.io.plausibility import InputReport, check_inputs
+from rugslam.io.prefetch import prefetch
 from rugslam.mapping.removal import StaticMapper
 from rugslam.objects.detection.camera import CameraStage, ImageDetector, camera_stage, make_image_detector
 from rugslam.objects.detection.lidar import LidarDetector
@@ -472,10 +474,10 @@ def run_map(
         if on_plan is not None:
             on_plan(pipeline.plan)
         run = MapRun(out, pipeline.plan)
-        source: Iterable[Frame] = pipeline.frames(bag)
-        if frames is not None:
-            source = frames(source)
-        with RunWriter(out, cfg) as writer:  # streams into OUT as the run goes
+        # the next sweeps are decoded in a second thread while this one is processed
+        reading = prefetch(pipeline.frames(bag), cfg.io.prefetch_frames)
+        source: Iterable[Frame] = reading if frames is None else frames(reading)
+        with closing(reading), RunWriter(out, cfg) as writer:  # streams into OUT as the run goes
             started = time.perf_counter()
             with graceful_interrupt() as stop:
                 try:

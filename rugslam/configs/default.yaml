@@ -25,6 +25,8 @@ io:
   imu_time_offset_s: 0.0
   # refuse inputs whose units look wrong before the run (bool; off to force)
   check_inputs: true
+  # sweeps decoded ahead in a second thread (count; 0 = none)
+  prefetch_frames: 2
 # 3D multi-object tracking
 tracking:
   # s, time between frames when detections carry none

@@ -194,7 +194,7 @@ class _FrameAssembler:
         self.max_image_offset_ns = max_image_offset_ns
         self.max_latency_ns = max_latency_ns
         self.source = source
-        self.sweeps: deque[Sweep] = deque()
+        self.sweeps: deque[tuple[Sweep, int]] = deque()  # with each sweep's end stamp (ns)
         self.imu: list[tuple[int, np.ndarray, np.ndarray]] = []
         self.imu_frame = "imu"
         self.images: list[tuple[int, Any]] = []
@@ -208,10 +208,11 @@ class _FrameAssembler:
             scaled = (sweep.time * self.units.point_time_scale).astype(np.float32)
             sweep = dataclasses.replace(sweep, time=scaled)
         sweep = self._checked_times(sweep)
-        if self.sweeps and sweep.stamp_ns <= self.sweeps[-1].stamp_ns:
+        if self.sweeps and sweep.stamp_ns <= self.sweeps[-1][0].stamp_ns:
             self._warn_once("sweeps", f"{self.source}: lidar sweeps out of order or repeated; dropped one")
             return
-        self.sweeps.append(sweep)
+        # the end once, here: ready() asks for it at every message while the sweep waits
+        self.sweeps.append((sweep, _sweep_end(sweep)))
 
     def _checked_times(self, sweep: Sweep) -> Sweep:
         """``sweep`` with its per-point times usable: NaN / inf / absurd times (damage) become 0 s.
@@ -264,25 +265,22 @@ class _FrameAssembler:
             self.imu = [s for s in self.imu if s[0] >= oldest]
             self.images = [(t, m) for t, m in self.images if t >= oldest - self.max_image_offset_ns]
         while self.sweeps:
-            sweep = self.sweeps[0]
-            closes_at = (
-                max(_sweep_end(sweep), sweep.stamp_ns + self.max_image_offset_ns) + self.max_latency_ns
-            )
+            sweep, end = self.sweeps[0]
+            closes_at = max(end, sweep.stamp_ns + self.max_image_offset_ns) + self.max_latency_ns
             if log_ns is not None and log_ns <= closes_at:
                 return
             self.sweeps.popleft()
-            yield self._frame(sweep)
+            yield self._frame(sweep, end)
 
-    def _frame(self, sweep: Sweep) -> Frame:
+    def _frame(self, sweep: Sweep, end: int) -> Frame:
         start = sweep.stamp_ns if self.previous_start is None else self.previous_start
-        end = _sweep_end(sweep)
         self.imu.sort(key=lambda s: s[0])
         imu = self._imu_window(start, end)
         image = self._nearest_image(sweep.stamp_ns)
         # The next frame's window opens at this sweep's start: older samples and images are done.
         self.previous_start = sweep.stamp_ns
         self.imu = [s for s in self.imu if s[0] >= sweep.stamp_ns]
-        next_stamp = self.sweeps[0].stamp_ns if self.sweeps else sweep.stamp_ns
+        next_stamp = self.sweeps[0][0].stamp_ns if self.sweeps else sweep.stamp_ns
         self.images = [(t, m) for t, m in self.images if t >= next_stamp - self.max_image_offset_ns]
         return Frame(sweep=sweep, imu=imu, image=image)
 

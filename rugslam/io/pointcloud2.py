@@ -85,7 +85,8 @@ def pointcloud2_to_array(msg: Any) -> np.ndarray:
         padded = np.zeros(height * msg.row_step, np.uint8)
         padded[: data.size] = data[: padded.size]
         rows = padded.reshape(height, msg.row_step)[:, :row_bytes].reshape(-1)
-    points = np.frombuffer(np.ascontiguousarray(rows).tobytes(), dtype=dtype)
+    points = np.frombuffer(np.ascontiguousarray(rows), dtype=dtype)
+    # one copy: a writable array in native order that does not hold on to the message's buffer
     return points.astype(_native(dtype))
 
 
@@ -167,7 +168,8 @@ def sweep_from_pointcloud2(msg: Any) -> Sweep:
         raise BagError(f"PointCloud2 has no field {missing[0]!r} (fields: {', '.join(names)})")
     xyz = np.stack([points[axis].astype(np.float64) for axis in "xyz"], axis=1)
     keep = np.isfinite(xyz).all(axis=1)
-    points, xyz = points[keep], xyz[keep]
+    if not keep.all():  # a dense cloud (the usual case) is not copied again
+        points, xyz = points[keep], xyz[keep]
     stamp_ns = time_to_ns(msg.header.stamp)
 
     time_name = _first(names, TIME_FIELDS)
@@ -192,14 +194,19 @@ def _relative_seconds(values: np.ndarray, stamp_ns: int) -> np.ndarray:
     if values.size == 0:
         return np.zeros(0, np.float32)
     if values.dtype.kind == "f":
-        seconds = values.astype(np.float64)
-        # the median: one corrupt value (inf, 3e38) must not make every time look absolute
-        finite = np.abs(seconds[np.isfinite(seconds)])
-        if finite.size and np.median(finite) > _ABSOLUTE_S:
-            seconds = seconds - stamp_ns / NS_PER_S
-        return seconds.astype(np.float32)
+        # the median: one corrupt value (inf, 3e38) must not make every time look absolute;
+        # the max first, as the median (a partial sort) is only needed where some value is large
+        with np.errstate(invalid="ignore"):
+            largest = np.nanmax(np.abs(np.where(np.isfinite(values), values, 0)))
+        if largest > _ABSOLUTE_S:
+            seconds = values.astype(np.float64)
+            finite = np.abs(seconds[np.isfinite(seconds)])
+            if np.median(finite) > _ABSOLUTE_S:
+                return (seconds - stamp_ns / NS_PER_S).astype(np.float32)
+        return values.astype(np.float32)
     nanoseconds = values.astype(np.int64)
-    if np.median(np.abs(nanoseconds)) > _ABSOLUTE_NS:
+    magnitude = np.abs(nanoseconds)
+    if magnitude.max() > _ABSOLUTE_NS and np.median(magnitude) > _ABSOLUTE_NS:
         nanoseconds = nanoseconds - stamp_ns
     return (nanoseconds / NS_PER_S).astype(np.float32)
 
