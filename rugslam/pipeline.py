@@ -44,6 +44,7 @@ from rugslam.slam.deskew import SweepMotion
 from rugslam.slam.graph import LioGraph
 from rugslam.slam.odometry import Odometry, SweepEstimate, SweepResult
 from rugslam.slam.trajectory_check import implausible_motion
+from rugslam.threads import single_threaded_blas
 from rugslam.types import NS_PER_S, Frame, FrameDetections, Futures, Sweep, TrackReport
 
 if TYPE_CHECKING:
@@ -477,7 +478,7 @@ def run_map(
         # the next sweeps are decoded in a second thread while this one is processed
         reading = prefetch(pipeline.frames(bag), cfg.io.prefetch_frames)
         source: Iterable[Frame] = reading if frames is None else frames(reading)
-        with closing(reading), RunWriter(out, cfg) as writer:  # streams into OUT as the run goes
+        with single_threaded_blas(), closing(reading), RunWriter(out, cfg) as writer:  # streams into OUT
             started = time.perf_counter()
             with graceful_interrupt() as stop:
                 try:

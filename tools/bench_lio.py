@@ -32,6 +32,7 @@ from rugslam.io.bag_reader import open_bag
 from rugslam.io.poses import read_tum
 from rugslam.pipeline import Pipeline
 from rugslam.slam.odometry import STAGES
+from rugslam.threads import single_threaded_blas
 from rugslam.types import Trajectory
 
 
@@ -62,7 +63,7 @@ def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
     stamps, kiss_poses, stage_ms = [], [], []
     wall = {"rugslam": 0.0, "kiss-icp": 0.0, "decode": 0.0}
     cpu = {"rugslam": 0.0, "kiss-icp": 0.0}  # s of this thread's CPU: others' jobs do not count
-    with open_bag(recording / "bag") as bag:
+    with open_bag(recording / "bag") as bag, single_threaded_blas():  # as rugslam map runs
         pipeline = Pipeline.from_bag(bag, cfg, objects=False)
         odometry = pipeline.odometry
         kiss = kiss_icp(cfg)

@@ -12,11 +12,14 @@ the totals: decoding (in the reading thread's CPU), the main thread's CPU, the p
 wall time and the load average, as sweeps per CPU second and per wall second.
 
 ``--cprofile K`` also prints cProfile's K functions with the most own time (wall clock).
+``--blas-threads library`` lets numpy's BLAS start its own threads (rugslam map runs with one,
+:mod:`rugslam.threads`): compare the "process CPU" lines.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import cProfile
 import functools
 import importlib
@@ -32,6 +35,7 @@ from rugslam.config import Config, load_config
 from rugslam.errors import RugslamError
 from rugslam.io.bag_reader import open_bag
 from rugslam.pipeline import Pipeline
+from rugslam.threads import single_threaded_blas
 
 #: (label, "module:attribute.path"): the functions timed. A name that does not resolve (code
 #: moved) is reported and skipped, so the tool outlives refactorings. Functions imported by
@@ -201,13 +205,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--objects", action="store_true", help="the whole pipeline, not the odometry alone")
     parser.add_argument("--config", type=Path, default=None, help="a config YAML (default: the defaults)")
     parser.add_argument("--cprofile", type=int, default=0, metavar="K", help="also print cProfile's top K")
+    parser.add_argument(
+        "--blas-threads",
+        choices=("one", "library"),
+        default="one",
+        help="one BLAS thread, as rugslam map runs (default), or the library's own choice (one per core)",
+    )
     args = parser.parse_args(argv)
     if not args.recording.exists():
         print(f"error: {args.recording} does not exist", file=sys.stderr)
         return 2
     try:
         cfg = load_config(args.config)
-        print(profile(args.recording, cfg, args.objects, args.max_frames, args.cprofile))
+        limit = single_threaded_blas() if args.blas_threads == "one" else contextlib.nullcontext()
+        with limit:
+            print(profile(args.recording, cfg, args.objects, args.max_frames, args.cprofile))
     except RugslamError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

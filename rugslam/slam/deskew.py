@@ -67,24 +67,44 @@ class SweepMotion:
     def apply(self, points: np.ndarray, times_s: np.ndarray) -> np.ndarray:
         """``T_start_t @ p`` for each point p (N, 3) and its time t (s), interpolated.
 
-        Slerp written out in numpy, R_k Exp(alpha w_k) p with w_k = Log(R_k^T R_k+1) and
-        Rodrigues' formula applied to the vectors: scipy's Slerp object is some 20 times
-        slower on a sweep's 100k points. Translation is interpolated linearly.
+        Slerp written out in numpy: between instants k and k+1 the rotation is
+        R_k Exp(alpha w_k) with w_k = Log(R_k^T R_k+1) = angle_k * a_k, and by Rodrigues
+        R_k Exp(theta a) = R_k + sin(theta) R_k [a]x + (1 - cos(theta)) R_k [a]x^2. So per
+        interval the points go through one (n, 3) x (3, 9) product with those three matrices,
+        and only the two scalars vary per point; translation is interpolated linearly. (scipy's
+        Slerp object is some 20 times slower on a sweep's 100k points; a per-point gather of
+        3x3 matrices some 10 times.)
         """
+        points = np.asarray(points, dtype=np.float64)
         t = np.clip(np.asarray(times_s, dtype=np.float64), self.times_s[0], self.times_s[-1])
         k = np.clip(np.searchsorted(self.times_s, t, side="right") - 1, 0, len(self.times_s) - 2)
         alpha = (t - self.times_s[k]) / (self.times_s[k + 1] - self.times_s[k])
         R = self.T_start_t[:, :3, :3]
+        p = self.T_start_t[:, :3, 3]
         steps = Rotation.from_matrix(np.swapaxes(R[:-1], 1, 2) @ R[1:]).as_rotvec()  # (K-1, 3)
         angle_k = np.linalg.norm(steps, axis=1)
         axis_k = steps / np.where(angle_k > 0, angle_k, 1.0)[:, None]
-        axis, angle = axis_k[k], alpha * angle_k[k]
-        cos, sin = np.cos(angle)[:, None], np.sin(angle)[:, None]
-        dot = np.sum(axis * points, axis=1, keepdims=True)
-        turned = points * cos + np.cross(axis, points) * sin + axis * dot * (1.0 - cos)
-        p = self.T_start_t[:, :3, 3]
-        trans = p[k] + alpha[:, None] * (p[k + 1] - p[k])
-        return np.einsum("nij,nj->ni", R[k], turned) + trans
+        # the points of each interval together: a spinning lidar's points come in time order,
+        # so the intervals are slices; otherwise a stable sort groups them
+        in_order = bool(np.all(k[1:] >= k[:-1]))
+        order = None if in_order else np.argsort(k, kind="stable")
+        bounds = np.searchsorted(k if in_order else k[order], np.arange(len(self.times_s)))
+        out = np.empty_like(points)
+        for j in np.flatnonzero(np.diff(bounds)):
+            idx = slice(bounds[j], bounds[j + 1]) if in_order else order[bounds[j] : bounds[j + 1]]
+            a = axis_k[j]
+            skew = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+            basis = np.concatenate([R[j], R[j] @ skew, R[j] @ skew @ skew]).T  # (3, 9)
+            q = points[idx] @ basis  # (n, 9): R p, R [a]x p, R [a]x^2 p
+            w = alpha[idx][:, None]
+            theta = w * angle_k[j]
+            moved = q[:, 0:3]
+            moved += np.sin(theta) * q[:, 3:6]
+            moved += (1.0 - np.cos(theta)) * q[:, 6:9]
+            moved += p[j]
+            moved += w * (p[j + 1] - p[j])
+            out[idx] = moved
+        return out
 
 
 def deskew_points(points: np.ndarray, times_s: np.ndarray, motion: SweepMotion) -> np.ndarray:
