@@ -76,34 +76,40 @@ class SweepMotion:
         3x3 matrices some 10 times.)
         """
         points = np.asarray(points, dtype=np.float64)
-        t = np.clip(np.asarray(times_s, dtype=np.float64), self.times_s[0], self.times_s[-1])
-        k = np.clip(np.searchsorted(self.times_s, t, side="right") - 1, 0, len(self.times_s) - 2)
-        alpha = (t - self.times_s[k]) / (self.times_s[k + 1] - self.times_s[k])
+        t = np.asarray(times_s, dtype=np.float64)
+        # the points of each interval together: a spinning lidar's points come in time order,
+        # so the intervals are slices found by K searches; other sensors are sorted first
+        order = None if np.all(t[1:] >= t[:-1]) else np.argsort(t, kind="stable")
+        if order is not None:
+            t, points = t[order], points[order]
+        knots = self.times_s
+        # interval j holds knots[j] <= t < knots[j+1]; the first and last take what lies outside
+        bounds = np.r_[0, np.searchsorted(t, knots[1:-1], side="left"), len(t)]
         R = self.T_start_t[:, :3, :3]
         p = self.T_start_t[:, :3, 3]
         steps = Rotation.from_matrix(np.swapaxes(R[:-1], 1, 2) @ R[1:]).as_rotvec()  # (K-1, 3)
         angle_k = np.linalg.norm(steps, axis=1)
         axis_k = steps / np.where(angle_k > 0, angle_k, 1.0)[:, None]
-        # the points of each interval together: a spinning lidar's points come in time order,
-        # so the intervals are slices; otherwise a stable sort groups them
-        in_order = bool(np.all(k[1:] >= k[:-1]))
-        order = None if in_order else np.argsort(k, kind="stable")
-        bounds = np.searchsorted(k if in_order else k[order], np.arange(len(self.times_s)))
         out = np.empty_like(points)
         for j in np.flatnonzero(np.diff(bounds)):
-            idx = slice(bounds[j], bounds[j + 1]) if in_order else order[bounds[j] : bounds[j + 1]]
+            rows = slice(bounds[j], bounds[j + 1])
             a = axis_k[j]
             skew = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
             basis = np.concatenate([R[j], R[j] @ skew, R[j] @ skew @ skew]).T  # (3, 9)
-            q = points[idx] @ basis  # (n, 9): R p, R [a]x p, R [a]x^2 p
-            w = alpha[idx][:, None]
+            q = points[rows] @ basis  # (n, 9): R p, R [a]x p, R [a]x^2 p
+            # the nearest pose holds outside the sampled span
+            w = np.clip((t[rows] - knots[j]) / (knots[j + 1] - knots[j]), 0.0, 1.0)[:, None]
             theta = w * angle_k[j]
             moved = q[:, 0:3]
             moved += np.sin(theta) * q[:, 3:6]
             moved += (1.0 - np.cos(theta)) * q[:, 6:9]
             moved += p[j]
             moved += w * (p[j + 1] - p[j])
-            out[idx] = moved
+            out[rows] = moved
+        if order is not None:
+            unsorted = np.empty_like(out)
+            unsorted[order] = out
+            out = unsorted
         return out
 
 
