@@ -210,6 +210,14 @@ class SlamConfig(Section):
     map_radius_m: float = Field(
         50.0, gt=0, description="m, local-map voxels farther than this are dropped (LIO-SAM: 50 m)"
     )
+    # opt-in: measured, it did not help (a 40-actor crowd, 20 s: ATE 8.4 mm on, 6.5 mm off)
+    exclude_movers: bool = Field(
+        False, description="leave tracked moving objects' points out of registration and the local map"
+    )
+    mover_min_speed_mps: float = Field(
+        0.3, ge=0, description="m/s, a track this fast is a mover (a still one, e.g. on a trunk, is not)"
+    )
+    mover_margin_m: float = Field(0.3, ge=0, description="m, a mover's box grows by this on every side")
     max_range_m: float = Field(100.0, gt=0, description="m, sensor range (r_max of the threshold)")
     min_range_m: float = Field(1.0, ge=0, description="m, closer points (the robot itself) are dropped")
     initial_threshold_m: float = Field(2.0, gt=0, description="m, correspondence threshold at start")

@@ -54,6 +54,41 @@ def transform_boxes(boxes: np.ndarray, T: np.ndarray) -> np.ndarray:
     return out
 
 
+def points_in_boxes(
+    points: np.ndarray, boxes: np.ndarray, margins: np.ndarray | float, floor_margin_m: float
+) -> np.ndarray:
+    """Whether each point (M, 3) lies in its own upright box (M, 7) ``x y z yaw l w h`` (or one
+    box (7,) for all), grown by its margin (m) sideways and on top and by ``floor_margin_m``
+    below (a small floor margin spares the ground under an object)."""
+    points = np.asarray(points, np.float64)[:, :3]
+    boxes = np.broadcast_to(np.asarray(boxes, np.float64), (len(points), 7))
+    rel = points - boxes[:, :3]
+    c, s = np.cos(boxes[:, 3]), np.sin(boxes[:, 3])
+    along = c * rel[:, 0] + s * rel[:, 1]
+    across = -s * rel[:, 0] + c * rel[:, 1]
+    half_h = boxes[:, 6] / 2
+    return (
+        (np.abs(along) <= boxes[:, 4] / 2 + margins)
+        & (np.abs(across) <= boxes[:, 5] / 2 + margins)
+        & (rel[:, 2] <= half_h + margins)
+        & (rel[:, 2] >= -half_h - floor_margin_m)
+    )
+
+
+def points_in_any_box(points: np.ndarray, boxes: np.ndarray, margin_m: float) -> np.ndarray:
+    """(N,) bool: whether each point (N, 3) lies in any of the upright boxes (M, 7), each grown
+    by ``margin_m`` on every side. Only the points near a box are tested against it."""
+    points = np.asarray(points, np.float64)
+    inside = np.zeros(len(points), bool)
+    for box in np.asarray(boxes, np.float64).reshape(-1, 7):
+        reach = 0.5 * math.hypot(box[4], box[5]) + margin_m
+        near = np.flatnonzero(
+            (np.abs(points[:, 0] - box[0]) <= reach) & (np.abs(points[:, 1] - box[1]) <= reach)
+        )
+        inside[near[points_in_boxes(points[near], box, margin_m, margin_m)]] = True
+    return inside
+
+
 def interpolate_pose(T_a: np.ndarray, T_b: np.ndarray, alpha: float) -> np.ndarray:
     """Pose between ``T_a`` (alpha 0) and ``T_b`` (alpha 1): Slerp rotation, linear translation."""
     dR = T_a[:3, :3].T @ T_b[:3, :3]

@@ -216,7 +216,8 @@ class Pipeline:
 
     def step(self, frame: Frame) -> FrameResult:
         """One sweep through every stage."""
-        estimate = self.odometry.estimate(frame)  # predict, deskew, register, keyframe?
+        movers = self._movers(frame.sweep.stamp_ns)  # tracked movers' boxes, predicted to now
+        estimate = self.odometry.estimate(frame, movers)  # predict, deskew, register, keyframe?
         # object stages add their landmark factors to self.graph here, before the solve
         if estimate.solve:
             t0 = time.perf_counter()
@@ -254,6 +255,18 @@ class Pipeline:
         sweep.timing_ms["clean"] = 1e3 * (time.perf_counter() - t0)
         self.sweeps.append(sweep)
         return result
+
+    def _movers(self, stamp_ns: int) -> np.ndarray | None:
+        """(M, 7) boxes in map of the last sweep's tracks moving at least ``slam.mover_min_speed_mps``,
+        moved on by their velocity to ``stamp_ns``; None where nothing is tracked or it is off."""
+        slam = self.cfg.slam
+        if not slam.exclude_movers or not self.tracks or len(self.tracks[-1].ids) == 0:
+            return None
+        last = self.tracks[-1]
+        moving = np.linalg.norm(last.velocities[:, :2], axis=1) >= slam.mover_min_speed_mps
+        boxes = last.boxes[moving].copy()
+        boxes[:, :3] += last.velocities[moving] * ((stamp_ns - last.stamp_ns) / NS_PER_S)
+        return boxes
 
     def _clean(self, result: FrameResult) -> list[tuple[int, np.ndarray]]:
         """The sweep, deskewed into ``map`` in bag order, through the static mapper."""

@@ -187,3 +187,15 @@ def voxel_keys_of(points):
     from rugslam.geometry import voxel_keys
 
     return voxel_keys(points, 0.2)
+
+
+def test_points_in_any_box_is_the_union_of_the_single_box_tests():
+    from rugslam.geometry import points_in_any_box
+
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(-6, 6, (4000, 3))
+    boxes = np.array([[1.0, 2.0, 0.0, 0.4, 0.8, 0.6, 1.8], [-3.0, -1.0, 0.5, -1.2, 1.2, 0.7, 1.0]])
+    union = points_in_boxes(pts, boxes[0], 0.3, 0.3) | points_in_boxes(pts, boxes[1], 0.3, 0.3)
+    got = points_in_any_box(pts, boxes, 0.3)
+    assert np.array_equal(got, union) and 0 < got.sum() < len(pts)
+    assert not points_in_any_box(pts, np.zeros((0, 7)), 0.3).any()

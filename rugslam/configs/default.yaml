@@ -286,6 +286,12 @@ slam:
   map_points_per_voxel: 20
   # m, local-map voxels farther than this are dropped (LIO-SAM: 50 m)
   map_radius_m: 50.0
+  # leave tracked moving objects' points out of registration and the local map
+  exclude_movers: false
+  # m/s, a track this fast is a mover (a still one, e.g. on a trunk, is not)
+  mover_min_speed_mps: 0.3
+  # m, a mover's box grows by this on every side
+  mover_margin_m: 0.3
   # m, sensor range (r_max of the threshold)
   max_range_m: 100.0
   # m, closer points (the robot itself) are dropped

@@ -14,8 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rugslam.geometry import _BITS, _OFFSET, voxel_keys
+from rugslam.geometry import _BITS, _OFFSET, points_in_boxes, voxel_keys
 from rugslam.mapping.voxel_hash import VoxelHash
+
+__all__ = ["StaticMap", "VoxelGroups", "group_by_voxel", "points_in_boxes"]
 
 
 @dataclass
@@ -107,27 +109,6 @@ def _grown(a: np.ndarray, n: int) -> np.ndarray:
     out = np.zeros((max(n, 2 * len(a), 1024),) + a.shape[1:], a.dtype)
     out[: len(a)] = a
     return out
-
-
-def points_in_boxes(
-    points: np.ndarray, boxes: np.ndarray, margins: np.ndarray | float, floor_margin_m: float
-) -> np.ndarray:
-    """Whether each point (M, 3) lies in its own upright box (M, 7) ``x y z yaw l w h`` (or one
-    box (7,) for all), grown by its margin (m) sideways and on top and by ``floor_margin_m``
-    below (a small floor margin spares the ground under an object)."""
-    points = np.asarray(points, np.float64)[:, :3]
-    boxes = np.broadcast_to(np.asarray(boxes, np.float64), (len(points), 7))
-    rel = points - boxes[:, :3]
-    c, s = np.cos(boxes[:, 3]), np.sin(boxes[:, 3])
-    along = c * rel[:, 0] + s * rel[:, 1]
-    across = -s * rel[:, 0] + c * rel[:, 1]
-    half_h = boxes[:, 6] / 2
-    return (
-        (np.abs(along) <= boxes[:, 4] / 2 + margins)
-        & (np.abs(across) <= boxes[:, 5] / 2 + margins)
-        & (rel[:, 2] <= half_h + margins)
-        & (rel[:, 2] >= -half_h - floor_margin_m)
-    )
 
 
 # columns of StaticMap's value block (one 72-byte row per voxel slot)

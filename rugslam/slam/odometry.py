@@ -37,7 +37,7 @@ import numpy as np
 
 from rugslam.errors import RugslamError
 from rugslam.factors import imu as imu_factors
-from rugslam.geometry import interpolate_pose, one_per_voxel
+from rugslam.geometry import interpolate_pose, one_per_voxel, points_in_any_box, transform_boxes
 from rugslam.slam.deskew import DeskewError, SweepMotion, column_times, imu_motion, looks_spinning
 from rugslam.slam.graph import LOOSE_TIE_INFORMATION, LioGraph, NavState
 from rugslam.slam.imu_bridge import ImuBridge
@@ -220,16 +220,20 @@ class Odometry:
             estimate.timing_ms["graph"] += _timer() - t0
         return self.commit(estimate)
 
-    def estimate(self, frame: Frame) -> SweepEstimate:
-        """Predict, deskew and register one sweep; queue a graph state if it is a keyframe."""
+    def estimate(self, frame: Frame, movers: np.ndarray | None = None) -> SweepEstimate:
+        """Predict, deskew and register one sweep; queue a graph state if it is a keyframe.
+
+        ``movers`` (M, 7) are boxes in ``map`` (x y z yaw l w h, m and rad) where tracked moving
+        objects are predicted at this sweep: their points, grown by ``slam.mover_margin_m``,
+        are left out of the registration and of the local map (a person walking beside the
+        robot is not a surface to align to), while the sweep itself keeps them.
+        """
         sweep = frame.sweep
         if self._sweeps and sweep.stamp_ns <= self._sweeps[-1].stamp_ns:
             raise OdometryError(f"sweep at {sweep.stamp_ns} ns is not after the previous one")
         t0 = _timer()
         valid, times_all = self._valid_mask(sweep)
         xyz_all = np.asarray(sweep.xyz, dtype=np.float64)[valid]
-        keep = one_per_voxel(xyz_all, self.source_settings.voxel_m)  # before deskewing: own times
-        xyz, times = xyz_all[keep], times_all[keep]
         imu = self._imu.window(frame.imu, sweep.stamp_ns) if self.use_imu else ImuSamples.empty()
         deskew = self._deskews and len(imu) > 0  # never from a constant-velocity guess (see __init__)
         if self._nav is None:
@@ -239,6 +243,13 @@ class Odometry:
         else:
             self._period_s = (sweep.stamp_ns - self._sweeps[-1].stamp_ns) / NS_PER_S
             T_pred, v_pred, T_imu = self._predict(sweep.stamp_ns, imu)
+        xyz_reg, times_reg = xyz_all, times_all  # what registration and the local map see
+        if movers is not None and len(movers) and len(xyz_all):
+            boxes = transform_boxes(movers, np.linalg.inv(T_pred))  # lidar frame, predicted pose
+            static = ~points_in_any_box(xyz_all, boxes, self.slam.mover_margin_m)
+            xyz_reg, times_reg = xyz_all[static], times_all[static]
+        keep = one_per_voxel(xyz_reg, self.source_settings.voxel_m)  # before deskewing: own times
+        xyz, times = xyz_reg[keep], times_reg[keep]
 
         # deskew: all points to the lidar frame at the sweep start
         motion = self._motion(sweep, imu, T_pred, v_pred, times)
@@ -257,7 +268,7 @@ class Odometry:
         t2 = _timer()
 
         keyframe = self._is_keyframe(sweep.stamp_ns, T, reg, len(source))
-        clouds = self._keyframe_clouds(xyz_all, times_all, motion, deskew) if keyframe else None
+        clouds = self._keyframe_clouds(xyz_reg, times_reg, motion, deskew) if keyframe else None
         solve = keyframe and len(self._keyframes) > 0  # the first keyframe is the prior's X(0)
         if solve:
             self._queue_state(T, v_pred, reg, imu_live=len(imu) > 0)
