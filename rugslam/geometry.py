@@ -8,6 +8,7 @@ float64 ``T_parent_child`` (DESIGN.md); points are (N, 3) metres; boxes are (N, 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -122,20 +123,63 @@ def first_per_voxel(keys: np.ndarray, limit: int) -> np.ndarray:
     return keep
 
 
+@dataclass
+class VoxelSort:
+    """Points sorted by voxel, and within a voxel by input index (see :func:`sort_by_voxel`)."""
+
+    order: np.ndarray  # (N,) int64 input indices, sorted
+    local: np.ndarray  # (N,) int64 voxel key of each sorted point, local to the points' box
+    low: np.ndarray  # (3,) int64 the box's lowest voxel coordinates
+    extent: np.ndarray  # (3,) int64 voxels of the box per axis
+
+    def first(self) -> np.ndarray:
+        """(N,) bool over the sorted points: the first (lowest input index) of its voxel."""
+        first = np.empty(len(self.local), bool)
+        first[:1] = True
+        np.not_equal(self.local[1:], self.local[:-1], out=first[1:])
+        return first
+
+
+def sort_by_voxel(points: np.ndarray, voxel_m: float) -> VoxelSort:
+    """Sort (N, 3) points (N > 0) by their ``voxel_m`` voxel, ties in input order.
+
+    Why not ``np.argsort`` of the keys: numpy's plain ``sort`` of int64 is SIMD-vectorised and
+    some 2-3x faster than ``argsort``, so each point's voxel is packed as a key local to the
+    points' bounding box (a few tens of bits) with the point's index in the low bits, and that
+    one array is sorted; the order and the sorted keys are read back out of it. The voxel
+    coordinates are computed per axis on contiguous rows (the (N, 3) array's columns are
+    strided, which costs numpy 5x).
+    """
+    pts = np.asarray(points, np.float64)
+    n = len(pts)
+    # floor(points / voxel_m) exactly as voxel_keys computes it, as (3, N) rows
+    scaled = np.divide(pts[:, :3].T, voxel_m, order="C")
+    ijk = np.floor(scaled, out=scaled).astype(np.int64)
+    lo, hi = ijk.min(axis=1), ijk.max(axis=1)
+    ext = hi - lo + 1
+    local = ijk[0] - lo[0]
+    local *= ext[1]
+    local += ijk[1] - lo[1]
+    local *= ext[2]
+    local += ijk[2] - lo[2]
+    index_bits = max(int(n - 1).bit_length(), 1)
+    local_bits = (int(ext[0]) * int(ext[1]) * int(ext[2]) - 1).bit_length()  # Python ints: no overflow
+    if local_bits + index_bits <= 62:
+        packed = (local << index_bits) | np.arange(n, dtype=np.int64)
+        packed.sort()
+        return VoxelSort(packed & ((1 << index_bits) - 1), packed >> index_bits, lo, ext)
+    order = np.argsort(local, kind="stable")  # points spanning an enormous box: the plain argsort
+    return VoxelSort(order, local[order], lo, ext)
+
+
 def one_per_voxel(xyz: np.ndarray, voxel_m: float) -> np.ndarray:
     """Boolean mask keeping the first point (input order) of each ``voxel_m`` cube (m).
 
-    The same mask as ``first_per_voxel(keys, 1)``, found without a stable sort: the first
-    point of a voxel is the one with the smallest input index, so an unstable (introsort)
-    argsort and a per-voxel minimum of the indices give it in about half the time (7 ms
-    instead of 13 ms on 125k points), which the odometry pays several times a sweep.
+    The same mask as ``first_per_voxel(voxel_keys(xyz, voxel_m), 1)``, from one plain sort
+    (:func:`sort_by_voxel`) instead of an argsort: the odometry pays it several times a sweep.
     """
-    if len(xyz) == 0:
-        return np.zeros(0, bool)
-    keys = voxel_keys(xyz, voxel_m)
-    order = np.argsort(keys)  # unstable: ties in any order, the minimum below undoes it
-    sorted_keys = keys[order]
-    starts = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
-    keep = np.zeros(len(keys), bool)
-    keep[np.minimum.reduceat(order, starts)] = True
+    keep = np.zeros(len(xyz), bool)
+    if len(xyz):
+        s = sort_by_voxel(xyz, voxel_m)
+        keep[s.order[s.first()]] = True
     return keep

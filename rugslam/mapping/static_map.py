@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rugslam.geometry import _BITS, _OFFSET, points_in_boxes, voxel_keys
+from rugslam.geometry import _BITS, _OFFSET, points_in_boxes, sort_by_voxel, voxel_keys
 from rugslam.mapping.voxel_hash import VoxelHash
 
 __all__ = ["StaticMap", "VoxelGroups", "group_by_voxel", "points_in_boxes"]
@@ -55,52 +55,26 @@ class VoxelGroups:
 def group_by_voxel(points: np.ndarray, voxel_m: float) -> VoxelGroups:
     """Group (N, 3) points by their ``voxel_m`` voxel (keys as :func:`rugslam.geometry.voxel_keys`).
 
-    One sort of the sweep only, O(N log N) in the sweep. Why not ``np.argsort`` of the keys:
-    numpy's plain ``sort`` of int64 is SIMD-vectorised and some 2-3x faster than ``argsort``, so
-    each point's voxel is packed as a key local to the sweep's bounding box (a few tens of
-    bits) with the point's index in the low bits, and that one array is sorted; the order and
-    the sorted keys are read back out of it. The voxel coordinates are computed per axis on
-    contiguous rows (the (N, 3) array's columns are strided, which costs numpy 5x).
+    One sort of the sweep only, O(N log N) in the sweep (:func:`rugslam.geometry.sort_by_voxel`).
     """
     pts = np.asarray(points, np.float64)
     n = len(pts)
     if n == 0:
         z = np.zeros(0, np.int64)
         return VoxelGroups(z, z, z, z, np.zeros(1, np.int64))
-    # floor(points / voxel_m) exactly as voxel_keys computes it, as (3, N) rows
-    scaled = np.divide(pts[:, :3].T, voxel_m, order="C")
-    ijk = np.floor(scaled, out=scaled).astype(np.int64)
-    lo, hi = ijk.min(axis=1), ijk.max(axis=1)
-    ext = hi - lo + 1
-    local = ijk[0] - lo[0]
-    local *= ext[1]
-    local += ijk[1] - lo[1]
-    local *= ext[2]
-    local += ijk[2] - lo[2]
-    index_bits = max(int(n - 1).bit_length(), 1)
-    local_bits = int(ext[0] * ext[1] * ext[2] - 1).bit_length()
-    if local_bits + index_bits <= 62:
-        packed = (local << index_bits) | np.arange(n, dtype=np.int64)
-        packed.sort()
-        order = packed & ((1 << index_bits) - 1)
-        sorted_local = packed >> index_bits
-    else:  # a sweep spanning an enormous box: the plain argsort
-        order = np.argsort(local)
-        sorted_local = local[order]
-    first = np.empty(n, bool)
-    first[0] = True
-    np.not_equal(sorted_local[1:], sorted_local[:-1], out=first[1:])
+    s = sort_by_voxel(pts, voxel_m)
+    first = s.first()
     starts = np.r_[np.flatnonzero(first), n].astype(np.int64)
     inverse = np.empty(n, np.int64)
-    inverse[order] = np.cumsum(first) - 1
+    inverse[s.order] = np.cumsum(first) - 1
     # the distinct voxels' global keys, from their local ones (lexicographic either way, so sorted)
-    u = sorted_local[first]
-    k2 = u % ext[2] + lo[2] + _OFFSET
-    u = u // ext[2]
-    k1 = u % ext[1] + lo[1] + _OFFSET
-    k0 = u // ext[1] + lo[0] + _OFFSET
+    u = s.local[first]
+    k2 = u % s.extent[2] + s.low[2] + _OFFSET
+    u = u // s.extent[2]
+    k1 = u % s.extent[1] + s.low[1] + _OFFSET
+    k0 = u // s.extent[1] + s.low[0] + _OFFSET
     keys = (k0 << (2 * _BITS)) | (k1 << _BITS) | k2
-    return VoxelGroups(keys, inverse, np.diff(starts), order, starts)
+    return VoxelGroups(keys, inverse, np.diff(starts), s.order, starts)
 
 
 def _grown(a: np.ndarray, n: int) -> np.ndarray:
