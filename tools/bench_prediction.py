@@ -4,6 +4,7 @@
     python tools/bench_prediction.py sim [--minutes 5] [--past 20 --future 40] [--model shipped]
     python tools/bench_prediction.py kitti [--minutes 8] [--cpu] [--folds 4] [--jobs 4] [--online]
     python tools/bench_prediction.py speed [--tracks 20] [--memory 5000]
+    python tools/bench_prediction.py runs SIM... [--model shipped DIR ...] [--cache out/prediction_runs]
 
 ``eth``: the standard protocol (observe 8, predict 12 at 2.5 Hz): for each test scene, train
 on the train files of every other scene, fit the selection on their val files, test on the
@@ -21,6 +22,13 @@ fold and the pooled one (every held-out window once), at every second up to 4 s,
 beside the Kalman filter, LSF and constant velocity, and MANTRA's published test-drive anchors.
 With ``--online`` each fold is scored a second time with the memory written as the test drives
 play: a track's window enters the memory (if the controller picks it) once its future is past.
+``runs``: the predictors inside ``rugslam map``: the whole pipeline runs once over each simulator
+folder's bag (``run_windows.record_run``, defaults; its predictor inputs cached in ``--cache``),
+then each predictor (the Kalman filter alone, ``prediction.model_dir: null``; each ``--model``)
+predicts every sweep's tracks from those inputs exactly as the run's ``TrackFutures`` asks, and
+its futures are scored as ``rugslam eval run`` scores futures.csv (ADE / FDE in x-y against the
+matched objects' true futures). The inputs do not depend on the predictor, so this is the run's
+futures.csv with that predictor, without running the pipeline once per predictor.
 ``speed``: wall time of one batched ``Predictor.predict`` call for N tracks (MANTRA candidates
 + Kalman selection), on one CPU thread, for the ETH shape and the 10 Hz 2 s / 4 s shape.
 """
@@ -373,6 +381,31 @@ def bench_speed(args: argparse.Namespace) -> None:
         )
 
 
+def bench_runs(args: argparse.Namespace) -> None:
+    from rugslam.objects.prediction.run_windows import RunInputs, record_run, replay_futures, score_replay
+
+    args.cache.mkdir(parents=True, exist_ok=True)
+    methods = {"Kalman filter": None, **{m: m for m in args.model}}
+    cfg = load_config(args.config).prediction if args.config else PredictionConfig()
+    print("| scenario | " + " | ".join(methods) + " | scored |")
+    print("|---|" + "---|" * (len(methods) + 1))
+    for sim in args.sims:
+        path = args.cache / f"{sim.name}.npz"
+        if not path.is_file():
+            start = time.process_time()
+            record_run(sim / "bag").save(path)
+            _log(f"{sim}: recorded in {(time.process_time() - start) / 60:.1f} CPU min")
+        run = RunInputs.load(path)
+        cells, scored = [], set()
+        for model_dir in methods.values():
+            predictor = Predictor.from_config(cfg.model_copy(update={"model_dir": model_dir}))
+            s = score_replay(run, sim, replay_futures(run, predictor))
+            last = s.horizons[-1][0]
+            cells.append(f"{s.ade[last]:.3f} / {s.fde[last]:.3f}")
+            scored.add(s.scored)
+        print(f"| {sim.name} | " + " | ".join(cells) + f" | {'/'.join(map(str, sorted(scored)))} |")
+
+
 def _log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
@@ -415,6 +448,12 @@ def main() -> None:
     speed.add_argument("--memory", type=int, default=5000, help="memories in the model")
     speed.add_argument("--repeats", type=int, default=200)
     speed.set_defaults(func=bench_speed)
+    runs = sub.add_parser("runs", help="predictors inside rugslam map's runs of simulator folders")
+    runs.add_argument("sims", type=Path, nargs="+", help="rugslam sim folders (bag/ and ground_truth/)")
+    runs.add_argument("--model", nargs="*", default=[], help="model folders ('shipped': the package's)")
+    runs.add_argument("--config", help="YAML overlay (its prediction section: K, selection rule)")
+    runs.add_argument("--cache", type=Path, default=Path("out/prediction_runs"), help="recorded inputs")
+    runs.set_defaults(func=bench_runs)
     args = parser.parse_args()
     args.func(args)
 

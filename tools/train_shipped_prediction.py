@@ -2,6 +2,7 @@
 
     python tools/train_shipped_prediction.py [--minutes 6] [--cpu] [--data out/sim_trajectories]
     python tools/train_shipped_prediction.py --check   # the shipped model on straight walks, no training
+    python tools/train_shipped_prediction.py --from-runs /tmp/data/det_train/sim0[3-7] [--minutes 8 --cpu]
 
 Training data: the actors' true 3D trajectories of sim03..sim07 at 10 Hz (written first by
 ``rugslam.sim.trajectories`` where the folder lacks them; the test scenarios sim00..sim02
@@ -12,6 +13,12 @@ measured best on KITTI, ``tools/bench_prediction.py kitti``). The budget is wall
 CPU time of this process with ``--cpu``; one torch thread. Writes
 ``rugslam/objects/prediction/models/sim_mantra`` (tensors + JSON) by default, and refuses a
 model over ``--max-mb``.
+
+``--from-runs SIM...`` trains on rugslam's own runs instead (``run_windows``): the whole
+pipeline with the default config runs over each training recording (``rugslam sim`` folders of
+sim03..sim07; a test scenario is refused), its predictor's inputs are cached in ``--runs-cache``
+(NAME.npz, reused), and each history of a track matched to a true object is paired with that
+object's true future. ``--with-paths`` adds the exact simulator paths as well (their windows).
 
 ``--check`` scores the model in ``--out`` on straight walks (24 headings per speed, 2 s seen,
 4 s predicted, up a 5 % slope), whose true future is the constant-velocity line: the numbers
@@ -29,9 +36,10 @@ import numpy as np
 import torch
 
 from rugslam.config import PredictionConfig
-from rugslam.objects.prediction.data import load_windows
+from rugslam.objects.prediction.data import Windows, load_windows
 from rugslam.objects.prediction.io import SHIPPED_MODEL, load_model, save_model
 from rugslam.objects.prediction.predictor import Predictor
+from rugslam.objects.prediction.run_windows import RunInputs, record_run, run_windows
 from rugslam.objects.prediction.train import train
 from rugslam.sim.scenario import load_scenario
 from rugslam.sim.trajectories import write_trajectories
@@ -63,6 +71,38 @@ def check_walks(folder: Path) -> None:
         )
 
 
+def run_windows_of(sims: list[Path], cache: Path, cfg: PredictionConfig) -> Windows:
+    """Windows of rugslam's own runs of ``sims`` (recorded once into ``cache``), concatenated."""
+    parts = []
+    cache.mkdir(parents=True, exist_ok=True)
+    for source, sim in enumerate(sims):
+        name = load_scenario(sim / "ground_truth" / "scenario.yaml").name
+        if name not in TRAIN_SCENARIOS:
+            sys.exit(f"{sim}: scenario {name} is not a training scenario ({', '.join(TRAIN_SCENARIOS)})")
+        path = cache / f"{sim.name}.npz"
+        if not path.is_file():
+            start = time.process_time()
+            record_run(sim / "bag").save(path)
+            print(f"{sim}: recorded in {(time.process_time() - start) / 60:.1f} CPU min", file=sys.stderr)
+        part = run_windows(RunInputs.load(path), sim, cfg.past_steps, cfg.future_steps, source)
+        print(f"{sim}: {len(part)} windows of {len(np.unique(part.track_id))} tracks", file=sys.stderr)
+        parts.append(part)
+    return concat_windows(parts)
+
+
+def concat_windows(parts: list[Windows]) -> Windows:
+    """Windows of several sets as one, sources renumbered in order."""
+    offsets = np.cumsum([0] + [len(p.sources) for p in parts])
+    return Windows(
+        np.concatenate([p.past for p in parts]),
+        np.concatenate([p.future for p in parts]),
+        np.concatenate([p.track_id for p in parts]),
+        np.concatenate([p.frame for p in parts]),
+        np.concatenate([p.source + o for p, o in zip(parts, offsets, strict=False)]),
+        [s for p in parts for s in p.sources],
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -74,18 +114,29 @@ def main() -> None:
     parser.add_argument("-o", "--out", type=Path, default=SHIPPED_MODEL, help="model folder to write")
     parser.add_argument("--max-mb", type=float, default=4.0, help="largest model written, MB")
     parser.add_argument("--check", action="store_true", help="score the model in --out on walks, no training")
+    add = parser.add_argument
+    add("--from-runs", type=Path, nargs="+", help="training sim folders: train on rugslam's own runs of them")
+    add("--runs-cache", type=Path, default=Path("out/prediction_runs"), help="recorded predictor inputs")
+    add("--with-paths", action="store_true", help="with --from-runs: add the exact simulator paths too")
+    add("--record-only", action="store_true", help="with --from-runs: record the runs, train nothing")
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.check:
         check_walks(args.out)
         return
     cfg = PredictionConfig(**SHIPPED_SETTINGS)
-    for name in TRAIN_SCENARIOS:
-        if not (args.data / f"{name}.txt").is_file():
-            write_trajectories(load_scenario(name), args.data / f"{name}.txt")
-    windows = load_windows(
-        [args.data / f"{n}.txt" for n in TRAIN_SCENARIOS], cfg.past_steps, cfg.future_steps
-    )
+    parts = []
+    if args.from_runs:
+        parts.append(run_windows_of(args.from_runs, args.runs_cache, cfg))
+        if args.record_only:
+            return
+    if not args.from_runs or args.with_paths:
+        for name in TRAIN_SCENARIOS:
+            if not (args.data / f"{name}.txt").is_file():
+                write_trajectories(load_scenario(name), args.data / f"{name}.txt")
+        files = [args.data / f"{n}.txt" for n in TRAIN_SCENARIOS]
+        parts.append(load_windows(files, cfg.past_steps, cfg.future_steps))
+    windows = concat_windows(parts)
     clock = time.process_time if args.cpu else time.monotonic
     start = clock()
     model = train(

@@ -52,6 +52,9 @@ class TrackFutures:
         self.predictor = Predictor.from_config(cfg)
         self.step_ns = int(round(NS_PER_S / self.predictor.hz))
         self._tracks: dict[int, _History] = {}
+        #: where a list, every sweep's predictor input is appended to it: (stamp ns, track ids,
+        #: their histories as predicted); training from a run's own tracks reads it
+        self.inputs: list[tuple[int, list[int], list[np.ndarray]]] | None = None
 
     def update(self, report: TrackReport, smoothed: Smoothed | None = None) -> Futures | None:
         """Add the sweep's tracks to their histories; the futures of those reported (None: none).
@@ -70,7 +73,10 @@ class TrackFutures:
         if len(report.ids) == 0:
             return None
         ids = [int(t) for t in report.ids]
-        return self.predictor.predict([self._resampled(self._tracks[t], oldest) for t in ids], ids, k=1)
+        histories = [self._resampled(self._tracks[t], oldest) for t in ids]
+        if self.inputs is not None:
+            self.inputs.append((report.stamp_ns, ids, histories))
+        return self.predictor.predict(histories, ids, k=1)
 
     def _resampled(self, h: _History, oldest_ns: int) -> np.ndarray:
         """(L, 3) the history at the predictor's rate, ending at its newest point."""
