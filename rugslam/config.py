@@ -168,6 +168,11 @@ class PredictionConfig(Section):
         0.2, gt=0, description="m per s of horizon: a memory misses a step beyond tolerance = this x time"
     )
     mirror_augment: bool = Field(True, description="also train on tracks mirrored about the heading (bool)")
+    online_memory: bool = Field(
+        False,
+        description="in rugslam map, offer each finished track's windows to MANTRA's memory controller, "
+        "as the paper's memory learns at test time (bool)",
+    )
     max_train_minutes: float = Field(10.0, gt=0, description="min, wall-clock budget of both training stages")
 
 

@@ -142,3 +142,45 @@ def test_record_run_keeps_every_sweep(recording):
     run = record_run(recording / "bag", max_frames=4)
     assert len(run.reports) == len(run.trajectory) == 4 and run.hz == 10.0
     assert all(stamp in run.trajectory.stamps_ns for stamp, _ in run.inputs)
+
+
+def _circle_reports(steps: int, track_id: int = 9, first: int = 0):
+    """A person going round a 2 m circle at 1.5 m/s, 10 Hz: what the shipped memory gets wrong."""
+    for k in range(first, first + steps):
+        a = 0.75 * k / 10.0
+        box = np.array([[2 * np.cos(a), 2 * np.sin(a), 0.9, a + np.pi / 2, 0.6, 0.35, 1.75]])
+        yield TrackReport(k * 100_000_000, np.array([track_id]), box, np.zeros((1, 3)), np.ones(1),
+                          np.ones(1, np.int64), np.full((1, 4), np.nan))  # fmt: skip
+
+
+def _end(k: int) -> TrackReport:
+    return TrackReport(k * 100_000_000, np.zeros(0, np.int64), np.zeros((0, 7)), np.zeros((0, 3)),
+                       np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 4)))  # fmt: skip
+
+
+@pytest.mark.parametrize("online", [False, True])
+def test_a_finished_track_is_written_into_the_memory_only_online(online):
+    cfg = PredictionConfig(model_dir="shipped", online_memory=online)
+    futures = TrackFutures(cfg)
+    before = len(futures.predictor.model.net.memory)
+    for rep in _circle_reports(80):
+        futures.update(rep)
+    assert len(futures.predictor.model.net.memory) == before  # nothing before the track ends
+    futures.update(_end(80))
+    grown = len(futures.predictor.model.net.memory) - before
+    assert grown == futures.written and (grown > 0) == online
+
+
+def test_replay_writes_online_as_the_run_does():
+    cfg = PredictionConfig(model_dir="shipped", online_memory=True)
+    futures = TrackFutures(cfg)
+    futures.inputs = []
+    reports = [*_circle_reports(80), _end(80), *_circle_reports(30, track_id=10, first=81)]
+    made = [futures.update(r) for r in reports]
+    inputs = {(s, t): h for s, ids, hs in futures.inputs for t, h in zip(ids, hs, strict=True)}
+    run = RunInputs(reports, inputs, Trajectory(np.zeros(0, np.int64), np.zeros((0, 4, 4))), 10.0)
+    replayed = replay_futures(run, Predictor.from_config(cfg), online=True)
+    last = made[-1].selected[0]  # the second track, read from a memory the first one wrote into
+    np.testing.assert_allclose(replayed.positions[-1], last, atol=1e-5)
+    offline = replay_futures(run, Predictor.from_config(cfg), online=False)
+    assert np.abs(offline.positions[-1] - last).max() > 1e-4

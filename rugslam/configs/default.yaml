@@ -408,6 +408,8 @@ prediction:
   write_tolerance_mps: 0.2
   # also train on tracks mirrored about the heading (bool)
   mirror_augment: true
+  # in rugslam map, offer each finished track's windows to MANTRA's memory controller, as the paper's memory learns at test time (bool)
+  online_memory: false
   # min, wall-clock budget of both training stages
   max_train_minutes: 10.0
 # lidar object detection: ground, clusters, classifier

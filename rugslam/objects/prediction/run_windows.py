@@ -198,13 +198,26 @@ def run_windows(
     )
 
 
-def replay_futures(run: RunInputs, predictor) -> FutureTable:
+def replay_futures(run: RunInputs, predictor, online: bool = False) -> FutureTable:
     """The futures ``predictor`` (a ``Predictor``) makes of ``run``'s recorded inputs, sweep by
     sweep as ``TrackFutures`` asks for them: what futures.csv would hold with it in the run
-    (the histories do not depend on the predictor)."""
-    rows = []
+    (the histories do not depend on the predictor). With ``online``, as a run with
+    ``prediction.online_memory``: each track that ends offers its last history to the memory
+    (``Predictor.write_memory``, in place: load a fresh model for each replay)."""
+    from rugslam.objects.prediction.track_futures import ended_tracks
+
+    rows, before, last_seen = [], [], {}
     for r in run.reports:
-        ids = [int(t) for t in r.ids if (r.stamp_ns, int(t)) in run.inputs]
+        now = [int(t) for t in r.ids]
+        if online:
+            for t in ended_tracks(before, now):
+                if t in last_seen:
+                    predictor.write_memory(run.inputs[(last_seen[t], t)])
+        before = now
+        for t in now:
+            if (r.stamp_ns, t) in run.inputs:
+                last_seen[t] = r.stamp_ns
+        ids = [t for t in now if (r.stamp_ns, t) in run.inputs]
         if not ids:
             continue
         made = predictor.predict([run.inputs[(r.stamp_ns, t)] for t in ids], ids, k=1)

@@ -6,6 +6,11 @@ the lidar's rate, the futures come every 0.1 s) and predicted ``prediction.futur
 steps ahead (4 s) by the configured predictor: MANTRA + Kalman filter with a model
 (``prediction.model_dir``; by default the one shipped with the package), the Kalman filter
 alone with none (``model_dir: null``) and for tracks younger than MANTRA's 2 s of history.
+
+With ``prediction.online_memory`` the memory keeps learning, as MANTRA's does at test time: when
+a track ends (the tracker no longer reports it), its history (up to ``HISTORY_S``) is cut into
+(past, future) windows and offered to the memory controller, which writes those the memory
+gets wrong (``Predictor.write_memory``); later tracks read them.
 """
 
 from __future__ import annotations
@@ -42,6 +47,12 @@ def _refine(h: _History, stamps_ns: np.ndarray, positions: np.ndarray) -> None:
         h.centres[j] = positions[k]
 
 
+def ended_tracks(before: list[int], now: list[int]) -> list[int]:
+    """Ids reported the sweep before and not now: the tracker ended them (ids are not reused)."""
+    current = set(now)
+    return [t for t in before if t not in current]
+
+
 class TrackFutures:
     """Keeps the tracks' histories and predicts their futures, sweep by sweep."""
 
@@ -52,6 +63,8 @@ class TrackFutures:
         self.predictor = Predictor.from_config(cfg)
         self.step_ns = int(round(NS_PER_S / self.predictor.hz))
         self._tracks: dict[int, _History] = {}
+        self._reported: list[int] = []  # the last sweep's track ids
+        self.written = 0  # memories written online
         #: where a list, every sweep's predictor input is appended to it: (stamp ns, track ids,
         #: their histories as predicted); training from a run's own tracks reads it
         self.inputs: list[tuple[int, list[int], list[np.ndarray]]] | None = None
@@ -68,11 +81,18 @@ class TrackFutures:
             if smoothed is not None:
                 _refine(h, *smoothed(int(track_id))[:2])
         oldest = report.stamp_ns - int(HISTORY_S * NS_PER_S)
+        ids = [int(t) for t in report.ids]
+        if self.cfg.online_memory:
+            for track_id in ended_tracks(self._reported, ids):
+                h = self._tracks.get(track_id)
+                if h is not None:  # its history as last predicted (the smoother no longer refines it)
+                    last = self._resampled(h, h.stamps_ns[-1] - int(HISTORY_S * NS_PER_S))
+                    self.written += self.predictor.write_memory(last)
+        self._reported = ids
         for track_id in [t for t, h in self._tracks.items() if h.stamps_ns[-1] < oldest]:
             del self._tracks[track_id]
         if len(report.ids) == 0:
             return None
-        ids = [int(t) for t in report.ids]
         histories = [self._resampled(self._tracks[t], oldest) for t in ids]
         if self.inputs is not None:
             self.inputs.append((report.stamp_ns, ids, histories))
