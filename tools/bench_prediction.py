@@ -24,7 +24,9 @@ With ``--online`` each fold is scored a second time with the memory written as t
 play: a track's window enters the memory (if the controller picks it) once its future is past.
 ``runs``: the predictors inside ``rugslam map``: the whole pipeline runs once over each simulator
 folder's bag (``run_windows.record_run``, defaults; its predictor inputs cached in ``--cache``),
-then each predictor (the Kalman filter alone, ``prediction.model_dir: null``; each ``--model``)
+then each predictor (the Kalman filter alone, ``prediction.model_dir: null``, at the config's and
+each ``--kf-accel`` noise; each ``--model``, and with ``--online`` each again with its memory
+written from the run's finished tracks, ``prediction.online_memory``)
 predicts every sweep's tracks from those inputs exactly as the run's ``TrackFutures`` asks, and
 its futures are scored as ``rugslam eval run`` scores futures.csv (ADE / FDE in x-y against the
 matched objects' true futures). The inputs do not depend on the predictor, so this is the run's
@@ -385,9 +387,18 @@ def bench_runs(args: argparse.Namespace) -> None:
     from rugslam.objects.prediction.run_windows import RunInputs, record_run, replay_futures, score_replay
 
     args.cache.mkdir(parents=True, exist_ok=True)
-    methods = {"Kalman filter": None, **{m: m for m in args.model}}
     cfg = load_config(args.config).prediction if args.config else PredictionConfig()
-    print("| scenario | " + " | ".join(methods) + " | scored |")
+    # (label, config, online writing)
+    methods = [
+        (f"Kalman filter (accel {a:g})", cfg.model_copy(update={"model_dir": None, "kf_accel_std_mps2": a}),
+         False)  # fmt: skip
+        for a in [cfg.kf_accel_std_mps2, *args.kf_accel]
+    ]
+    for m in args.model:
+        methods.append((m, cfg.model_copy(update={"model_dir": m}), False))
+        if args.online:
+            methods.append((f"{m}, memory written online", cfg.model_copy(update={"model_dir": m}), True))
+    print("| scenario | " + " | ".join(label for label, _, _ in methods) + " | scored |")
     print("|---|" + "---|" * (len(methods) + 1))
     for sim in args.sims:
         path = args.cache / f"{sim.name}.npz"
@@ -397,9 +408,9 @@ def bench_runs(args: argparse.Namespace) -> None:
             _log(f"{sim}: recorded in {(time.process_time() - start) / 60:.1f} CPU min")
         run = RunInputs.load(path)
         cells, scored = [], set()
-        for model_dir in methods.values():
-            predictor = Predictor.from_config(cfg.model_copy(update={"model_dir": model_dir}))
-            s = score_replay(run, sim, replay_futures(run, predictor))
+        for _, method_cfg, online in methods:
+            predictor = Predictor.from_config(method_cfg)  # a fresh memory for each replay
+            s = score_replay(run, sim, replay_futures(run, predictor, online))
             last = s.horizons[-1][0]
             cells.append(f"{s.ade[last]:.3f} / {s.fde[last]:.3f}")
             scored.add(s.scored)
@@ -452,6 +463,8 @@ def main() -> None:
     runs.add_argument("sims", type=Path, nargs="+", help="rugslam sim folders (bag/ and ground_truth/)")
     runs.add_argument("--model", nargs="*", default=[], help="model folders ('shipped': the package's)")
     runs.add_argument("--config", help="YAML overlay (its prediction section: K, selection rule)")
+    runs.add_argument("--kf-accel", type=float, nargs="*", default=[], help="more KF columns, m/s^2")
+    runs.add_argument("--online", action="store_true", help="each model also with its memory written online")
     runs.add_argument("--cache", type=Path, default=Path("out/prediction_runs"), help="recorded inputs")
     runs.set_defaults(func=bench_runs)
     args = parser.parse_args()
