@@ -18,7 +18,9 @@ model over ``--max-mb``.
 pipeline with the default config runs over each training recording (``rugslam sim`` folders of
 sim03..sim07; a test scenario is refused), its predictor's inputs are cached in ``--runs-cache``
 (NAME.npz, reused), and each history of a track matched to a true object is paired with that
-object's true future. ``--with-paths`` adds the exact simulator paths as well (their windows).
+object's true future; ``--held-out`` of the run tracks (whole tracks) choose stage 1's epoch and
+fit the selection blend. ``--with-paths`` adds the exact simulator paths to the training set
+(``--run-repeat`` weighs the run windows against them).
 
 ``--check`` scores the model in ``--out`` on straight walks (24 headings per speed, 2 s seen,
 4 s predicted, up a 5 % slope), whose true future is the constant-velocity line: the numbers
@@ -40,7 +42,7 @@ from rugslam.objects.prediction.data import Windows, load_windows
 from rugslam.objects.prediction.io import SHIPPED_MODEL, load_model, save_model
 from rugslam.objects.prediction.predictor import Predictor
 from rugslam.objects.prediction.run_windows import RunInputs, record_run, run_windows
-from rugslam.objects.prediction.train import train
+from rugslam.objects.prediction.train import split_tracks, train
 from rugslam.sim.scenario import load_scenario
 from rugslam.sim.trajectories import write_trajectories
 
@@ -119,31 +121,38 @@ def main() -> None:
     add("--runs-cache", type=Path, default=Path("out/prediction_runs"), help="recorded predictor inputs")
     add("--with-paths", action="store_true", help="with --from-runs: add the exact simulator paths too")
     add("--record-only", action="store_true", help="with --from-runs: record the runs, train nothing")
+    add("--held-out", type=float, default=0.25, help="with --from-runs: share of run tracks held out")
+    add("--run-repeat", type=int, default=1, help="with --from-runs: times each run window is trained on")
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.check:
         check_walks(args.out)
         return
     cfg = PredictionConfig(**SHIPPED_SETTINGS)
-    parts = []
+    parts, validation, data = [], None, "+".join(TRAIN_SCENARIOS)
     if args.from_runs:
-        parts.append(run_windows_of(args.from_runs, args.runs_cache, cfg))
+        runs = run_windows_of(args.from_runs, args.runs_cache, cfg)
         if args.record_only:
             return
+        # the epoch kept and the selection blend are chosen on held-out tracks of the runs: what
+        # the model will be fed, never the exact paths
+        runs, validation = split_tracks(runs, args.held_out, np.random.default_rng(args.seed))
+        parts += [runs] * args.run_repeat
+        data = "runs of " + "+".join(p.name for p in args.from_runs)
     if not args.from_runs or args.with_paths:
         for name in TRAIN_SCENARIOS:
             if not (args.data / f"{name}.txt").is_file():
                 write_trajectories(load_scenario(name), args.data / f"{name}.txt")
         files = [args.data / f"{n}.txt" for n in TRAIN_SCENARIOS]
         parts.append(load_windows(files, cfg.past_steps, cfg.future_steps))
+        data += " and paths of " + "+".join(TRAIN_SCENARIOS) if args.from_runs else ""
     windows = concat_windows(parts)
     clock = time.process_time if args.cpu else time.monotonic
     start = clock()
-    model = train(
-        windows, cfg.hz, cfg, args.seed, args.minutes, lambda m: print(m, file=sys.stderr), clock=clock
-    )
+    log = lambda m: print(m, file=sys.stderr)  # noqa: E731
+    model = train(windows, cfg.hz, cfg, args.seed, args.minutes, log, validation=validation, clock=clock)
     model.card.training["budget"] = f"{args.minutes:g} min {'CPU' if args.cpu else 'wall'} time, 1 thread"
-    model.card.training["data"] = "+".join(TRAIN_SCENARIOS)
+    model.card.training["data"] = data
     used = (clock() - start) / 60
     tmp = save_model(model, args.out.with_name(args.out.name + ".new"))
     mb = sum(f.stat().st_size for f in tmp.iterdir()) / 1e6
