@@ -103,7 +103,9 @@ class PredictionConfig(Section):
 
     # The Kalman filter alone is the default: in rugslam map the shipped model's futures are
     # 25-27 % worse at 4 s than the KF's (it learned from exact simulated paths and is fed the
-    # tracker's noisy box centres); README, prediction section.
+    # tracker's noisy box centres); README, prediction section. Trained on rugslam's own runs of
+    # sim03/04/06/07 (tools/train_shipped_prediction.py --from-runs) it is still 4-10 % behind the
+    # KF on sim00..sim02 (tools/bench_prediction.py runs), so the KF stays the default.
     model_dir: str | None = Field(
         None,
         description=f"folder of a model from `rugslam predict train`, '{SHIPPED_PREDICTION_MODEL}' (the "

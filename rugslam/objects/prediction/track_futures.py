@@ -4,8 +4,8 @@ Each track's history is its box centres in ``map`` at the sweeps that reported i
 are resampled in time to the predictor's rate (``prediction.hz``, 10 Hz by default: whatever
 the lidar's rate, the futures come every 0.1 s) and predicted ``prediction.future_steps``
 steps ahead (4 s) by the configured predictor: MANTRA + Kalman filter with a model
-(``prediction.model_dir``; by default the one shipped with the package), the Kalman filter
-alone with none (``model_dir: null``) and for tracks younger than MANTRA's 2 s of history.
+(``prediction.model_dir``, e.g. ``shipped``, the package's), the Kalman filter alone with none
+(``model_dir: null``, the default) and for tracks younger than MANTRA's 2 s of history.
 
 With ``prediction.online_memory`` the memory keeps learning, as MANTRA's does at test time: when
 a track ends (the tracker no longer reports it), its history (up to ``HISTORY_S``) is cut into
