@@ -106,7 +106,9 @@ class PredictionConfig(Section):
 
     # The Kalman filter alone is the default: in rugslam map the shipped model's futures are
     # 25-27 % worse at 4 s than the KF's (it learned from exact simulated paths and is fed the
-    # tracker's noisy box centres); README, prediction section.
+    # tracker's noisy box centres); README, prediction section. Trained on rugslam's own runs of
+    # sim03/04/06/07 (tools/train_shipped_prediction.py --from-runs) it is still 4-10 % behind the
+    # KF on sim00..sim02 (tools/bench_prediction.py runs), so the KF stays the default.
     model_dir: str | None = Field(
         None,
         description=f"folder of a model from `rugslam predict train`, '{SHIPPED_PREDICTION_MODEL}' (the "
@@ -171,6 +173,11 @@ class PredictionConfig(Section):
         0.2, gt=0, description="m per s of horizon: a memory misses a step beyond tolerance = this x time"
     )
     mirror_augment: bool = Field(True, description="also train on tracks mirrored about the heading (bool)")
+    online_memory: bool = Field(
+        False,
+        description="in rugslam map, offer each finished track's windows to MANTRA's memory controller, "
+        "as the paper's memory learns at test time (bool)",
+    )
     max_train_minutes: float = Field(10.0, gt=0, description="min, wall-clock budget of both training stages")
 
 
