@@ -349,6 +349,19 @@ class ClassTrackingConfig(Section):
         description="a track is reported only while the mean score of the lidar detections that measured "
         "it is at least this (detector units); null reports all",
     )
+    new_track_max_speed_mps: float | None = Field(
+        None,
+        ge=0,
+        description="m/s, speed a track measured only at its birth may have: a second 3D pass matches "
+        "such tracks to the detections left within gate_3d_b_m + this x frame time; null = the paper's "
+        "(a new track's velocity is zero, its gate gate_3d_b_m)",
+    )
+    matching: Literal["paper", "max_weight"] = Field(
+        "paper",
+        description="Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): "
+        "paper = as many gated pairs as possible, then the least total distance; max_weight = the largest "
+        "total of (gate - distance), so one close pair is not traded for two far ones in a crowd",
+    )
     ab3dmot_threshold: float = Field(-0.2, description="AB3DMOT minimum affinity (IoU or GIoU) of a match")
     ab3dmot_min_hits: int = Field(3, ge=1, description="AB3DMOT min_hits (count)")
     ab3dmot_max_age: int = Field(2, ge=1, description="AB3DMOT max_age (frames)")

@@ -56,6 +56,10 @@ tracking:
       image_birth_min_score: null
       # a track is reported only while the mean score of the lidar detections that measured it is at least this (detector units); null reports all
       report_min_score: null
+      # m/s, speed a track measured only at its birth may have: a second 3D pass matches such tracks to the detections left within gate_3d_b_m + this x frame time; null = the paper's (a new track's velocity is zero, its gate gate_3d_b_m)
+      new_track_max_speed_mps: null
+      # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
+      matching: paper
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.2
       # AB3DMOT min_hits (count)
@@ -87,6 +91,10 @@ tracking:
       image_birth_min_score: 0.0
       # a track is reported only while the mean score of the lidar detections that measured it is at least this (detector units); null reports all
       report_min_score: null
+      # m/s, speed a track measured only at its birth may have: a second 3D pass matches such tracks to the detections left within gate_3d_b_m + this x frame time; null = the paper's (a new track's velocity is zero, its gate gate_3d_b_m)
+      new_track_max_speed_mps: null
+      # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
+      matching: paper
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.2
       # AB3DMOT min_hits (count)
@@ -118,6 +126,10 @@ tracking:
       image_birth_min_score: null
       # a track is reported only while the mean score of the lidar detections that measured it is at least this (detector units); null reports all
       report_min_score: 1.0
+      # m/s, speed a track measured only at its birth may have: a second 3D pass matches such tracks to the detections left within gate_3d_b_m + this x frame time; null = the paper's (a new track's velocity is zero, its gate gate_3d_b_m)
+      new_track_max_speed_mps: null
+      # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
+      matching: paper
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.4
       # AB3DMOT min_hits (count)
@@ -149,6 +161,10 @@ tracking:
       image_birth_min_score: null
       # a track is reported only while the mean score of the lidar detections that measured it is at least this (detector units); null reports all
       report_min_score: null
+      # m/s, speed a track measured only at its birth may have: a second 3D pass matches such tracks to the detections left within gate_3d_b_m + this x frame time; null = the paper's (a new track's velocity is zero, its gate gate_3d_b_m)
+      new_track_max_speed_mps: null
+      # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
+      matching: paper
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.6
       # AB3DMOT min_hits (count)
@@ -180,6 +196,10 @@ tracking:
       image_birth_min_score: null
       # a track is reported only while the mean score of the lidar detections that measured it is at least this (detector units); null reports all
       report_min_score: null
+      # m/s, speed a track measured only at its birth may have: a second 3D pass matches such tracks to the detections left within gate_3d_b_m + this x frame time; null = the paper's (a new track's velocity is zero, its gate gate_3d_b_m)
+      new_track_max_speed_mps: null
+      # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
+      matching: paper
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.6
       # AB3DMOT min_hits (count)

@@ -43,3 +43,32 @@ def pixel_distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def adaptive_gate(speed: np.ndarray, a: float, b: float) -> np.ndarray:
     """The paper's threshold theta = a * sqrt(vx^2 + vy^2) + b, one per track (column vector)."""
     return (a * np.asarray(speed, float) + b)[:, None]
+
+
+def gated_matching(
+    cost: np.ndarray, gate: np.ndarray | float, max_weight: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Gated one-to-one matches, row by row either the paper's rule or by weight.
+
+    Rows with ``max_weight`` False (all of them when None: :func:`gated_assignment`) are matched
+    as many as possible first, then at least total cost (a Hungarian over costs, the paper's).
+    Rows with ``max_weight`` True count for ``gate - cost``, how far inside its gate a pair
+    lies, so in a crowd one good match is not traded for two poor ones (SORT's and ByteTrack's
+    Hungarian on affinities). Returns matched (row, column) index arrays.
+    """
+    cost = np.asarray(cost, float)
+    weight = np.zeros(cost.shape[0], bool) if max_weight is None else np.asarray(max_weight, bool)
+    if not weight.any():
+        return gated_assignment(cost, gate)
+    if cost.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    margin = np.broadcast_to(np.asarray(gate, float), cost.shape) - cost
+    allowed = np.isfinite(margin) & (margin >= 0)
+    if not allowed.any():
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    # rows of the paper's rule: a bonus above any total of the others, so each match counts first
+    bonus = 1.0 + 2.0 * (np.abs(cost[allowed]).sum() + np.abs(margin[allowed]).sum() + 1.0)
+    value = np.where(weight[:, None], margin, bonus - cost)
+    rows, cols = linear_sum_assignment(np.where(allowed, -value, 0.0))
+    keep = allowed[rows, cols]
+    return rows[keep].astype(np.int64), cols[keep].astype(np.int64)

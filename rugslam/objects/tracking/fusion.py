@@ -51,7 +51,7 @@ import numpy as np
 
 from rugslam.config import TrackingConfig
 from rugslam.geometry import transform_boxes
-from rugslam.objects.tracking.association import adaptive_gate, gated_assignment, pixel_distance
+from rugslam.objects.tracking.association import adaptive_gate, gated_matching, pixel_distance
 from rugslam.objects.tracking.image_tracks import ImageTracks
 from rugslam.objects.tracking.kalman import KalmanBank
 from rugslam.objects.tracking.lifecycle import Lifecycle
@@ -78,6 +78,8 @@ PARAMS = (
     "report_without_image",
     "image_birth_min_score",
     "report_min_score",
+    "new_track_max_speed_mps",
+    "matching",
 )
 _COL = {name: k for k, name in enumerate(PARAMS)}
 #: IoU an image-only track's predicted box needs with an image detection to match it (unitless).
@@ -163,8 +165,10 @@ class FusionTracker:
                 name = self.class_names.get(c) if self.class_names is not None else semantic_names(c)
                 entry = self.cfg.for_class(name or "default")
                 values = [getattr(entry, k) for k in PARAMS]
+                values[_COL["matching"]] = float(entry.matching == "max_weight")
                 # an unset threshold: births never pass it, reports always do
                 unset = {k: -np.inf if k == "report_min_score" else np.inf for k in PARAMS}
+                unset["new_track_max_speed_mps"] = np.nan
                 self._param_rows[c] = np.array(
                     [unset[k] if v is None else v for k, v in zip(PARAMS, values, strict=True)], float
                 )
@@ -204,10 +208,13 @@ class FusionTracker:
         det_par = self.params(det.classes)
 
         # pair P_pre - P_L (3D)
-        a_rows, a_cols = gated_assignment(
+        trk_weight = trk_par[:, _COL["matching"]] > 0  # per track: max-weight matching (else the paper's)
+        a_rows, a_cols = gated_matching(
             np.linalg.norm(P_pre[:, None] - P_L[None], axis=-1),
             adaptive_gate(speed, trk_par[:, _COL["gate_3d_a_s"]], trk_par[:, _COL["gate_3d_b_m"]]),
+            trk_weight,
         )
+        a_rows, a_cols = self._young_pass(a_rows, a_cols, P_pre, P_L, trk_par, dt)
         det_track = np.full(n_det, -1)
         det_track[a_cols] = a_rows
 
@@ -226,7 +233,7 @@ class FusionTracker:
             gate = adaptive_gate(
                 speed, trk_par[:, _COL["gate_pre_img_a_px_s_per_m"]], trk_par[:, _COL["gate_pre_img_b_px"]]
             )
-            b_rows, b_cols = gated_assignment(cost, gate)
+            b_rows, b_cols = gated_matching(cost, gate, trk_weight)
             trk_img[b_rows] = b_cols
             # pair p_L - p_img (px), gate from the speed of the instance P_L matched, else zero
             det_speed = np.where(det_track >= 0, speed[np.maximum(det_track, 0)] if n_trk else 0.0, 0.0)
@@ -236,7 +243,7 @@ class FusionTracker:
                 det_par[:, _COL["gate_lidar_img_a_px_s_per_m"]],
                 det_par[:, _COL["gate_lidar_img_b_px"]],
             )
-            c_rows, c_cols = gated_assignment(cost, gate)
+            c_rows, c_cols = gated_matching(cost, gate, det_par[:, _COL["matching"]] > 0)
             det_img[c_rows] = c_cols
 
         # conditions 2.1 / 2.2: measured by P_L; image-only support keeps an instance alive
@@ -299,6 +306,36 @@ class FusionTracker:
             report = _concat_reports(report, img_report)
         self.frame_index += 1
         return report
+
+    def _young_pass(
+        self,
+        rows: np.ndarray,
+        cols: np.ndarray,
+        P_pre: np.ndarray,
+        P_L: np.ndarray,
+        trk_par: np.ndarray,
+        dt: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Second 3D pass (not the paper's): tracks measured only at birth against the detections left.
+
+        A track born last frame has no velocity yet (zero), so an object moving fast relative
+        to the sensor (a parked car passed at 25 m/s when tracking in the sensor frame) falls
+        outside the paper's gate and is born again every frame. Its class's
+        ``new_track_max_speed_mps`` (unset: no pass) widens that track's 3D gate to
+        ``gate_3d_b_m + speed * dt`` for the detections the first pass left, Hungarian on distance.
+        """
+        v_new = trk_par[:, _COL["new_track_max_speed_mps"]]
+        young = (self.life.score_count == 1) & np.isfinite(v_new) if len(trk_par) else np.zeros(0, bool)
+        young[rows] = False
+        left = np.ones(len(P_L), bool)
+        left[cols] = False
+        ti, di = np.flatnonzero(young), np.flatnonzero(left)
+        if len(ti) == 0 or len(di) == 0:
+            return rows, cols
+        gate = (trk_par[ti, _COL["gate_3d_b_m"]] + v_new[ti] * dt)[:, None]
+        weight = trk_par[ti, _COL["matching"]] > 0
+        r2, c2 = gated_matching(np.linalg.norm(P_pre[ti, None] - P_L[None, di], axis=-1), gate, weight)
+        return np.concatenate([rows, ti[r2]]), np.concatenate([cols, di[c2]])
 
     def _image_tracks(
         self,
@@ -418,7 +455,8 @@ class FusionTracker:
         iou = np.maximum(iou, last)  # a far car's projection is loose, its last image box is tight
         own = (box2d[idx][:, None, :] == pool[None, :, :]).all(axis=-1)  # the associations' pairs
         score = np.where(own | (iou >= IMAGE_BOX_MIN_IOU), iou + IMAGE_BOX_KEEP_BONUS * own, np.nan)
-        rows, cols = gated_assignment(-score, 0.0)
+        weight = self.params(self.life.classes()[idx])[:, _COL["matching"]] > 0
+        rows, cols = gated_matching(-score, 0.0, weight)
         out[idx[rows]] = pool[cols]
         return out
 
