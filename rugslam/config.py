@@ -313,7 +313,8 @@ class ClassTrackingConfig(Section):
 
     The paper's rule is ``lidar_birth_min_score: null``, ``image_birth_min_score: null``,
     ``report_without_image: true``, ``report_min_score: null``, ``min_hits: 3``,
-    ``max_coast: 5`` (with ``TrackingConfig.image_box_assignment: paper``); the generic entry
+    ``max_coast: 5``, ``matching: paper``, ``new_track_max_speed_mps: null`` (with
+    ``TrackingConfig.image_box_assignment: paper``); the generic entry
     keeps it, the KITTI ``car`` / ``pedestrian`` entries depart from it where leave-one-sequence-out
     cross-validation measured better (``tools/bench_tracking.py --cv``, change by change ``--ablation``).
     """
@@ -332,6 +333,12 @@ class ClassTrackingConfig(Section):
         None, description="detector score above which lidar alone may start a track; null = the paper's rule"
     )
     min_hits: int = Field(3, ge=1, description="consecutive measured frames confirming a track (count)")
+    min_hits_without_camera: int | None = Field(
+        None,
+        ge=1,
+        description="min_hits in lidar-only operation (no camera), where every lidar detection starts a "
+        "track; null = min_hits (count)",
+    )
     max_coast: int = Field(5, ge=1, description="consecutive unsupported frames that delete a track (death)")
     report_without_image: bool = Field(
         True,
@@ -369,23 +376,30 @@ class ClassTrackingConfig(Section):
 
 def _default_class_params() -> dict[str, ClassTrackingConfig]:
     # car / pedestrian: leave-one-sequence-out on the 10 KITTI sequences (tools/bench_tracking.py
-    # --cv, TrackEval 2D MOTA + HOTA): gates and car's lidar birth score in an earlier grid (all
-    # 10 folds), the image options, hits and coasting in the current grid (car: all 10 folds;
-    # pedestrian: 9 of 10, the tenth reporting frames without image support); the AB3DMOT values
-    # are the ones its paper publishes for KITTI with PointRCNN. person / trolley: chosen on
-    # sim03..sim07 (tools/bench_tracking_sim.py).
+    # --cv, TrackEval 2D MOTA + HOTA): gates, car's lidar birth score and the image options in
+    # earlier grids (all 10 folds; pedestrian 9 of 10), matching, hits, coasting and the young-track
+    # pass in the current one (car: max_weight and 1 hit all 10 folds, 10 coasting frames 6 of 10,
+    # the 30 m/s pass 7 of 10; pedestrian: 1 hit 8 of 10, the paper's matching 8 of 10; lidar-only
+    # operation, where any detection starts a track and no fold chose, keeps the former 2 hits);
+    # the AB3DMOT values are the ones its paper publishes for KITTI with PointRCNN. person /
+    # trolley: chosen on sim03..sim07 (tools/bench_tracking_sim.py).
     return {
         "default": ClassTrackingConfig(),
         "car": ClassTrackingConfig(
             gate_3d_b_m=3.0,
             lidar_birth_min_score=4.0,
-            min_hits=2,
+            min_hits=1,
+            max_coast=10,
             report_without_image=False,
             image_birth_min_score=0.0,
+            matching="max_weight",
+            new_track_max_speed_mps=30.0,
+            min_hits_without_camera=2,
         ),
         "pedestrian": ClassTrackingConfig(
             gate_3d_b_m=1.0,
-            min_hits=2,
+            min_hits=1,
+            min_hits_without_camera=2,
             max_coast=10,
             report_without_image=False,
             report_min_score=1.0,

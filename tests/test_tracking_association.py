@@ -34,7 +34,8 @@ def test_paper_rows_match_as_gated_assignment():
 def _fast_car_ids(speed_mps: float | None) -> list[list[int]]:
     """Ids reported for one car passing at 40 m/s (4 m a frame, beyond the 3 m gate), lidar only."""
     base = TrackingConfig()
-    car = base.for_class("car").model_copy(update={"min_hits": 1, "new_track_max_speed_mps": speed_mps})
+    update = {"min_hits": 1, "min_hits_without_camera": None, "new_track_max_speed_mps": speed_mps}
+    car = base.for_class("car").model_copy(update=update)
     cfg = base.model_copy(update={"classes": {**base.classes, "car": car}})
     tracker = FusionTracker(cfg, None, {10: "car"})
     out = []
@@ -51,3 +52,24 @@ def test_young_pass_keeps_a_fast_object_on_one_track():
     # the paper's rule: the new track's velocity is zero, so the car is born again each frame
     paper = _fast_car_ids(None)
     assert len({i for ids in paper for i in ids}) == 6
+
+
+def test_lidar_only_operation_confirms_with_its_own_hits():
+    """min_hits_without_camera: without a camera a track born late is reported from its second hit."""
+    base = TrackingConfig()
+    seen = {}
+    for without in (None, 2):
+        car = base.for_class("car").model_copy(update={"min_hits": 1, "min_hits_without_camera": without})
+        tracker = FusionTracker(
+            base.model_copy(update={"classes": {**base.classes, "car": car}}), None, {10: "car"}
+        )
+        box = np.array([[20.0, 3.0, 0.0, 0.0, 4.0, 2.0, 1.5]])
+        counts = []
+        for k in range(6):
+            lidar = box if k >= 3 else np.zeros((0, 7))  # appears after the first frames
+            rep = tracker.step(
+                FrameDetections(k * 100_000_000, lidar, np.ones(len(lidar)), np.full(len(lidar), 10))
+            )
+            counts.append(rep.ids.size)
+        seen[without] = counts
+    assert seen == {None: [0, 0, 0, 1, 1, 1], 2: [0, 0, 0, 0, 1, 1]}

@@ -68,21 +68,24 @@ TYPES = ("Car", "Pedestrian")
 #: The grid of --cv, per class entry; image_box_assignment (CV_ASSIGNMENT) is one setting for both.
 CV_GRID = {
     "Car": {
-        "report_without_image": [True, False],
-        "image_birth_min_score": [None, 0.0, 0.5],
-        "min_hits": [2, 3],
+        "matching": ["paper", "max_weight"],
+        "min_hits": [1, 2],
+        "max_coast": [5, 10],
+        "new_track_max_speed_mps": [None, 30.0],
     },
     "Pedestrian": {
+        "matching": ["paper", "max_weight"],
         "report_without_image": [True, False],
         "max_coast": [5, 10],
-        "report_min_score": [None, 1.0, 2.0],
-        "min_hits": [2, 3],
+        "report_min_score": [None, 1.0],
+        "min_hits": [1, 2],
     },
 }
-CV_ASSIGNMENT = ["paper", "iou"]
+CV_ASSIGNMENT = ["iou"]
 #: The paper's rule, as the fusion tracker's options spell it.
 PAPER = {"report_without_image": True, "image_birth_min_score": None, "lidar_birth_min_score": None,
-         "report_min_score": None, "min_hits": 3, "max_coast": 5}  # fmt: skip
+         "report_min_score": None, "min_hits": 3, "max_coast": 5, "matching": "paper",
+         "new_track_max_speed_mps": None}  # fmt: skip
 
 
 class Runner:
@@ -163,6 +166,8 @@ def ablation(runner: Runner) -> str:
         ("confident lidar births without the image", "lidar_birth_min_score"),
         ("image-supported frames reported only", "report_without_image"),
         ("image-only tracks", "image_birth_min_score"),
+        ("max-weight Hungarian matching", "matching"),
+        ("second 3D pass for tracks measured once", "new_track_max_speed_mps"),
         ("coasting frames", "max_coast"),
         ("hits to confirm", "min_hits"),
         ("output threshold on the mean lidar score", "report_min_score"),

@@ -48,6 +48,8 @@ tracking:
       lidar_birth_min_score: null
       # consecutive measured frames confirming a track (count)
       min_hits: 3
+      # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
+      min_hits_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 5
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -82,9 +84,11 @@ tracking:
       # detector score above which lidar alone may start a track; null = the paper's rule
       lidar_birth_min_score: 4.0
       # consecutive measured frames confirming a track (count)
-      min_hits: 2
+      min_hits: 1
+      # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
+      min_hits_without_camera: 2
       # consecutive unsupported frames that delete a track (death)
-      max_coast: 5
+      max_coast: 10
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
       report_without_image: false
       # image detector score from which an image detection no lidar instance claims starts an image-only track (followed in the image, its id handed to the lidar instance born on it); null = the paper's rule (no image-only tracks)
@@ -92,9 +96,9 @@ tracking:
       # a track is reported only while the mean score of the lidar detections that measured it is at least this (detector units); null reports all
       report_min_score: null
       # m/s, speed a track measured only at its birth may have: a second 3D pass matches such tracks to the detections left within gate_3d_b_m + this x frame time; null = the paper's (a new track's velocity is zero, its gate gate_3d_b_m)
-      new_track_max_speed_mps: null
+      new_track_max_speed_mps: 30.0
       # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
-      matching: paper
+      matching: max_weight
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.2
       # AB3DMOT min_hits (count)
@@ -117,7 +121,9 @@ tracking:
       # detector score above which lidar alone may start a track; null = the paper's rule
       lidar_birth_min_score: null
       # consecutive measured frames confirming a track (count)
-      min_hits: 2
+      min_hits: 1
+      # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
+      min_hits_without_camera: 2
       # consecutive unsupported frames that delete a track (death)
       max_coast: 10
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -153,6 +159,8 @@ tracking:
       lidar_birth_min_score: null
       # consecutive measured frames confirming a track (count)
       min_hits: 3
+      # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
+      min_hits_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 5
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -188,6 +196,8 @@ tracking:
       lidar_birth_min_score: null
       # consecutive measured frames confirming a track (count)
       min_hits: 3
+      # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
+      min_hits_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 5
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)

@@ -34,7 +34,12 @@ Choices where the paper is silent (documented, configurable where it matters):
   detector's box, not a projection); ``report_min_score`` hides instances whose measuring
   lidar detections score low on average; ``TrackingConfig.image_box_assignment: iou`` gives
   the matched image boxes to the reported instances by IoU with their projected 3D boxes
-  (centre distances confuse a car with the one behind it);
+  (centre distances confuse a car with the one behind it); ``matching: max_weight`` makes
+  every Hungarian of a class's tracks maximise the total of (gate - distance) instead of the
+  number of gated pairs first (in a row of parked cars the paper's rule shifts a box or a
+  detection to the neighbouring track so that one more pair matches, an identity switch each);
+  ``new_track_max_speed_mps`` gives tracks measured only at birth a second, wider 3D pass
+  (their velocity is still zero, and in the sensor frame a parked car passes at the ego speed);
 - the class of an instance is the majority vote of the detections that measured it;
 - parameters are per class (``TrackingConfig.classes``): an instance's gates, ``min_hits`` and
   ``max_coast`` are those of its voted class, a detection's birth rule and the b of its
@@ -166,6 +171,8 @@ class FusionTracker:
                 entry = self.cfg.for_class(name or "default")
                 values = [getattr(entry, k) for k in PARAMS]
                 values[_COL["matching"]] = float(entry.matching == "max_weight")
+                if self.project_sensor is None and entry.min_hits_without_camera is not None:
+                    values[_COL["min_hits"]] = entry.min_hits_without_camera  # lidar-only operation
                 # an unset threshold: births never pass it, reports always do
                 unset = {k: -np.inf if k == "report_min_score" else np.inf for k in PARAMS}
                 unset["new_track_max_speed_mps"] = np.nan
