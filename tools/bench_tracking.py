@@ -4,6 +4,7 @@
     python tools/bench_tracking.py --ablation   # what limits the fusion tracker, change by change
     python tools/bench_tracking.py --bounds     # what the detections alone allow
     python tools/bench_tracking.py --cv         # leave-one-sequence-out choice of the defaults
+    python tools/bench_tracking.py --switches   # where the car identity switches come from
 
 The table: HOTA and MOTA under TrackEval's KITTI 2D-box protocol (MOTA of all output, and at
 the best track-score threshold, chosen on the evaluated data itself: an upper bound), sAMOTA /
@@ -266,6 +267,58 @@ def bounds(data: Path, seqs) -> str:
     return "\n".join(lines)
 
 
+def switches(runner: Runner, cfg: TrackingConfig, type_name: str = "Car") -> str:
+    """Where the identity switches (TrackEval 2D) come from, with the tracks' 3D states at each.
+
+    A switch of ground-truth object g from hypothesis A to B at frame f is counted by: frames
+    since g was last matched to A; whether B is an id g had before (flicker between tracks);
+    and, from the tracker's 3D instances after frame f, how far A's and B's centres are from
+    g's (< 2 m: both on g, duplicate tracks; otherwise one is another object's track that took
+    g's image box; "none": deleted, or an image-only track without a 3D state).
+    """
+    counts: dict[str, int] = {}
+    n = 0
+
+    def add(key: str) -> None:
+        counts[key] = counts.get(key, 0) + 1
+
+    for seq in runner.seqs:
+        tracker = make_tracker("rugslam", cfg, type_name, runner.project[seq], True)
+        reports, states = [], []
+        for fd in runner.inputs[seq, type_name].frames:
+            reports.append(tracker.step(fd))
+            states.append(dict(zip(tracker.life.ids.tolist(), tracker.kf.x[:, :3].copy(), strict=True)))
+        gt = runner.gt[seq]
+        objs = reports_to_kitti(
+            reports, type_name, 0, runner.project[seq], (cfg.image_width_px, cfg.image_height_px)
+        )
+        frames = _trackeval_frames(_trackeval_prepare(KittiSequence(seq, gt, objs), type_name.lower())[0])
+        centres = kt.camera_to_ground(gt.dims, gt.loc, gt.rotation_y)[:, :3]
+        matches: list[tuple[int, int, int]] = []
+        clear(frames, on_match=lambda f, g, h, out=matches: out.append((f, g, h)))
+        last: dict[int, tuple[int, int]] = {}  # gt id -> (hypothesis, frame) of its last match
+        had: dict[int, set[int]] = {}
+        for f, g, h in matches:
+            if g in last and last[g][0] != h:
+                n += 1
+                a, f_a = last[g]
+                add("within 1 frame of the last match" if f - f_a == 1 else "after a gap of 2+ frames")
+                if h in had[g]:
+                    add("back to an id the object had before")
+                centre = centres[np.flatnonzero((gt.frame == f) & (gt.track_id == g))[0]]
+                d = [states[f].get(i) for i in (a, h)]
+                near = [
+                    "none" if x is None else "< 2 m" if np.linalg.norm(x - centre) < 2 else ">= 2 m"
+                    for x in d
+                ]
+                add(f"old track {near[0]}, new track {near[1]} from the object")
+            last[g] = (h, f)
+            had.setdefault(g, set()).add(h)
+    lines = [f"{type_name}: {n} identity switches (TrackEval 2D)"]
+    lines += [f"  {v:4d}  {k}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])]
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=DATA)
@@ -273,18 +326,28 @@ def main() -> None:
     ap.add_argument("--cv", action="store_true", help="leave-one-sequence-out choice of the defaults")
     ap.add_argument("--ablation", action="store_true", help="the paper's rule, then one change at a time")
     ap.add_argument("--bounds", action="store_true", help="what the detections alone allow")
+    ap.add_argument(
+        "--switches",
+        action="store_true",
+        help="where the car identity switches come from (defaults, paper matching)",
+    )
     args = ap.parse_args()
     seqs = args.seqs or sorted(p.stem for p in (args.data / "calib").glob("*.txt"))
     t0 = time.time()
     if args.bounds:
         print(bounds(args.data, seqs))
-    if args.ablation or args.cv:
+    if args.ablation or args.cv or args.switches:
         runner = Runner(args.data, seqs)
+        if args.switches:
+            cfg = TrackingConfig()
+            print(switches(runner, with_entry(cfg, "Car", matching="paper", min_hits=2, max_coast=5,
+                                              new_track_max_speed_mps=None)))  # fmt: skip
+            print(switches(runner, cfg))
         if args.ablation:
             print(ablation(runner))
         if args.cv:
             print(cross_validate(runner, TrackingConfig()))
-    if not (args.bounds or args.ablation or args.cv):
+    if not (args.bounds or args.ablation or args.cv or args.switches):
         print(table(args.data, seqs, TrackingConfig()))
     print(f"\n({len(seqs)} sequences, {time.time() - t0:.0f} s)")
 

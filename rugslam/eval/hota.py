@@ -12,7 +12,7 @@ and TP-weighting AssA and LocA.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -190,13 +190,20 @@ class Clear:
         return self.tp / max(1, self.tp + self.fp)
 
 
-def clear(frames: Sequence[SimilarityFrame], threshold: float = 0.5) -> Clear:
-    """CLEAR MOT counts of one sequence (TrackEval's rules, see :class:`Clear`)."""
+def clear(
+    frames: Sequence[SimilarityFrame],
+    threshold: float = 0.5,
+    on_match: Callable[[int, int, int], None] | None = None,
+) -> Clear:
+    """CLEAR MOT counts of one sequence (TrackEval's rules, see :class:`Clear`).
+
+    ``on_match(frame index, gt id, hypothesis id)``, if given, sees every match (for analyses).
+    """
     out = Clear()
     last: dict[int, int] = {}  # gt id -> hypothesis id it was last matched to
     previous: dict[int, int] = {}  # gt id -> hypothesis id matched in the previous frame
     starts: dict[int, int] = {}  # gt id -> how often its tracking (re)started
-    for f in frames:
+    for k, f in enumerate(frames):
         g, h = np.asarray(f.gt_ids), np.asarray(f.hyp_ids)
         s = np.asarray(f.similarity, np.float64).reshape(len(g), len(h))
         if len(g) == 0 or len(h) == 0:
@@ -211,6 +218,8 @@ def clear(frames: Sequence[SimilarityFrame], threshold: float = 0.5) -> Clear:
         now: dict[int, int] = {}
         for r, c in zip(rows.tolist(), cols.tolist(), strict=True):
             gi, hi = int(g[r]), int(h[c])
+            if on_match is not None:
+                on_match(k, gi, hi)
             if gi in last and last[gi] != hi:
                 out.idsw += 1
             if gi not in previous:
