@@ -17,15 +17,17 @@ Parameters. The generic values (TrackingConfig.classes["default"]) are reasoned,
 sequence, the grid point that maximises TrackEval 2D MOTA + HOTA (counts summed) of the other
 nine is applied to it, and the held-out results are summed; it prints the point chosen per
 fold, so a choice that depends on which sequence is held out shows. The defaults are the
-points the folds chose: car (all 10 folds) IoU image boxes, image-supported frames only,
-image-only tracks from any RRC score, 2 hits; pedestrian (9 of 10; the tenth reports frames
-without image support too) image-supported frames only, 10 coasting frames, mean lidar score
-at least 1, 2 hits. The grid of an earlier run also tried image-only births from RRC 0.5 / 0.8
-(car) and 0.8 (pedestrian) and 10 coasting frames (car): lower birth scores measured better
-for car, pedestrian image-only tracks and car coasting changed nothing the folds preferred.
+points the folds chose. Current grid: car max-weight matching and 1 hit (all 10 folds), 10
+coasting frames (6 of 10), the 30 m/s second pass for once-measured tracks (7 of 10);
+pedestrian the paper's matching (8 of 10), image-supported frames only (9 of 10), 10 coasting
+frames and mean lidar score at least 1 (all 10), 1 hit (8 of 10). Earlier grids (all 10 car
+folds, 9 of 10 pedestrian) chose IoU image boxes (now the only CV_ASSIGNMENT), car
+image-supported frames only and image-only tracks from any RRC score (also image-only births
+from RRC 0.5 / 0.8 tried); pedestrian image-only tracks changed nothing the folds preferred.
 
 ``--ablation`` starts from the paper's rule (centre-distance image boxes, every supported
-frame reported, births need lidar and image, 3 hits, 5 coasting frames) and changes one thing
+frame reported, births need lidar and image, 3 hits, 5 coasting frames, Hungarian maximising
+the number of gated pairs, zero velocity for new tracks) and changes one thing
 at a time, cumulatively, printing TrackEval 2D MOTA / HOTA / IDSW per class.
 """
 
