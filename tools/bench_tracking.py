@@ -4,6 +4,7 @@
     python tools/bench_tracking.py --ablation   # what limits the fusion tracker, change by change
     python tools/bench_tracking.py --bounds     # what the detections alone allow
     python tools/bench_tracking.py --cv         # leave-one-sequence-out choice of the defaults
+    python tools/bench_tracking.py --switches   # where the car identity switches come from
 
 The table: HOTA and MOTA under TrackEval's KITTI 2D-box protocol (MOTA of all output, and at
 the best track-score threshold, chosen on the evaluated data itself: an upper bound), sAMOTA /
@@ -16,15 +17,17 @@ Parameters. The generic values (TrackingConfig.classes["default"]) are reasoned,
 sequence, the grid point that maximises TrackEval 2D MOTA + HOTA (counts summed) of the other
 nine is applied to it, and the held-out results are summed; it prints the point chosen per
 fold, so a choice that depends on which sequence is held out shows. The defaults are the
-points the folds chose: car (all 10 folds) IoU image boxes, image-supported frames only,
-image-only tracks from any RRC score, 2 hits; pedestrian (9 of 10; the tenth reports frames
-without image support too) image-supported frames only, 10 coasting frames, mean lidar score
-at least 1, 2 hits. The grid of an earlier run also tried image-only births from RRC 0.5 / 0.8
-(car) and 0.8 (pedestrian) and 10 coasting frames (car): lower birth scores measured better
-for car, pedestrian image-only tracks and car coasting changed nothing the folds preferred.
+points the folds chose. Current grid: car max-weight matching and 1 hit (all 10 folds), 10
+coasting frames (6 of 10), the 30 m/s second pass for once-measured tracks (7 of 10);
+pedestrian the paper's matching (8 of 10), image-supported frames only (9 of 10), 10 coasting
+frames and mean lidar score at least 1 (all 10), 1 hit (8 of 10). Earlier grids (all 10 car
+folds, 9 of 10 pedestrian) chose IoU image boxes (now the only CV_ASSIGNMENT), car
+image-supported frames only and image-only tracks from any RRC score (also image-only births
+from RRC 0.5 / 0.8 tried); pedestrian image-only tracks changed nothing the folds preferred.
 
 ``--ablation`` starts from the paper's rule (centre-distance image boxes, every supported
-frame reported, births need lidar and image, 3 hits, 5 coasting frames) and changes one thing
+frame reported, births need lidar and image, 3 hits, 5 coasting frames, Hungarian maximising
+the number of gated pairs, zero velocity for new tracks) and changes one thing
 at a time, cumulatively, printing TrackEval 2D MOTA / HOTA / IDSW per class.
 """
 
@@ -68,21 +71,24 @@ TYPES = ("Car", "Pedestrian")
 #: The grid of --cv, per class entry; image_box_assignment (CV_ASSIGNMENT) is one setting for both.
 CV_GRID = {
     "Car": {
-        "report_without_image": [True, False],
-        "image_birth_min_score": [None, 0.0, 0.5],
-        "min_hits": [2, 3],
+        "matching": ["paper", "max_weight"],
+        "min_hits": [1, 2],
+        "max_coast": [5, 10],
+        "new_track_max_speed_mps": [None, 30.0],
     },
     "Pedestrian": {
+        "matching": ["paper", "max_weight"],
         "report_without_image": [True, False],
         "max_coast": [5, 10],
-        "report_min_score": [None, 1.0, 2.0],
-        "min_hits": [2, 3],
+        "report_min_score": [None, 1.0],
+        "min_hits": [1, 2],
     },
 }
-CV_ASSIGNMENT = ["paper", "iou"]
+CV_ASSIGNMENT = ["iou"]
 #: The paper's rule, as the fusion tracker's options spell it.
 PAPER = {"report_without_image": True, "image_birth_min_score": None, "lidar_birth_min_score": None,
-         "report_min_score": None, "min_hits": 3, "max_coast": 5}  # fmt: skip
+         "report_min_score": None, "min_hits": 3, "max_coast": 5, "matching": "paper",
+         "new_track_max_speed_mps": None}  # fmt: skip
 
 
 class Runner:
@@ -163,6 +169,8 @@ def ablation(runner: Runner) -> str:
         ("confident lidar births without the image", "lidar_birth_min_score"),
         ("image-supported frames reported only", "report_without_image"),
         ("image-only tracks", "image_birth_min_score"),
+        ("max-weight Hungarian matching", "matching"),
+        ("second 3D pass for tracks measured once", "new_track_max_speed_mps"),
         ("coasting frames", "max_coast"),
         ("hits to confirm", "min_hits"),
         ("output threshold on the mean lidar score", "report_min_score"),
@@ -261,6 +269,58 @@ def bounds(data: Path, seqs) -> str:
     return "\n".join(lines)
 
 
+def switches(runner: Runner, cfg: TrackingConfig, type_name: str = "Car") -> str:
+    """Where the identity switches (TrackEval 2D) come from, with the tracks' 3D states at each.
+
+    A switch of ground-truth object g from hypothesis A to B at frame f is counted by: frames
+    since g was last matched to A; whether B is an id g had before (flicker between tracks);
+    and, from the tracker's 3D instances after frame f, how far A's and B's centres are from
+    g's (< 2 m: both on g, duplicate tracks; otherwise one is another object's track that took
+    g's image box; "none": deleted, or an image-only track without a 3D state).
+    """
+    counts: dict[str, int] = {}
+    n = 0
+
+    def add(key: str) -> None:
+        counts[key] = counts.get(key, 0) + 1
+
+    for seq in runner.seqs:
+        tracker = make_tracker("rugslam", cfg, type_name, runner.project[seq], True)
+        reports, states = [], []
+        for fd in runner.inputs[seq, type_name].frames:
+            reports.append(tracker.step(fd))
+            states.append(dict(zip(tracker.life.ids.tolist(), tracker.kf.x[:, :3].copy(), strict=True)))
+        gt = runner.gt[seq]
+        objs = reports_to_kitti(
+            reports, type_name, 0, runner.project[seq], (cfg.image_width_px, cfg.image_height_px)
+        )
+        frames = _trackeval_frames(_trackeval_prepare(KittiSequence(seq, gt, objs), type_name.lower())[0])
+        centres = kt.camera_to_ground(gt.dims, gt.loc, gt.rotation_y)[:, :3]
+        matches: list[tuple[int, int, int]] = []
+        clear(frames, on_match=lambda f, g, h, out=matches: out.append((f, g, h)))
+        last: dict[int, tuple[int, int]] = {}  # gt id -> (hypothesis, frame) of its last match
+        had: dict[int, set[int]] = {}
+        for f, g, h in matches:
+            if g in last and last[g][0] != h:
+                n += 1
+                a, f_a = last[g]
+                add("within 1 frame of the last match" if f - f_a == 1 else "after a gap of 2+ frames")
+                if h in had[g]:
+                    add("back to an id the object had before")
+                centre = centres[np.flatnonzero((gt.frame == f) & (gt.track_id == g))[0]]
+                d = [states[f].get(i) for i in (a, h)]
+                near = [
+                    "none" if x is None else "< 2 m" if np.linalg.norm(x - centre) < 2 else ">= 2 m"
+                    for x in d
+                ]
+                add(f"old track {near[0]}, new track {near[1]} from the object")
+            last[g] = (h, f)
+            had.setdefault(g, set()).add(h)
+    lines = [f"{type_name}: {n} identity switches (TrackEval 2D)"]
+    lines += [f"  {v:4d}  {k}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])]
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=DATA)
@@ -268,18 +328,28 @@ def main() -> None:
     ap.add_argument("--cv", action="store_true", help="leave-one-sequence-out choice of the defaults")
     ap.add_argument("--ablation", action="store_true", help="the paper's rule, then one change at a time")
     ap.add_argument("--bounds", action="store_true", help="what the detections alone allow")
+    ap.add_argument(
+        "--switches",
+        action="store_true",
+        help="where the car identity switches come from (defaults, paper matching)",
+    )
     args = ap.parse_args()
     seqs = args.seqs or sorted(p.stem for p in (args.data / "calib").glob("*.txt"))
     t0 = time.time()
     if args.bounds:
         print(bounds(args.data, seqs))
-    if args.ablation or args.cv:
+    if args.ablation or args.cv or args.switches:
         runner = Runner(args.data, seqs)
+        if args.switches:
+            cfg = TrackingConfig()
+            print(switches(runner, with_entry(cfg, "Car", matching="paper", min_hits=2, max_coast=5,
+                                              new_track_max_speed_mps=None)))  # fmt: skip
+            print(switches(runner, cfg))
         if args.ablation:
             print(ablation(runner))
         if args.cv:
             print(cross_validate(runner, TrackingConfig()))
-    if not (args.bounds or args.ablation or args.cv):
+    if not (args.bounds or args.ablation or args.cv or args.switches):
         print(table(args.data, seqs, TrackingConfig()))
     print(f"\n({len(seqs)} sequences, {time.time() - t0:.0f} s)")
 
