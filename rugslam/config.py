@@ -501,6 +501,60 @@ class TrackingConfig(Section):
         return entry if entry is not None else ClassTrackingConfig()
 
 
+class SceneContextConfig(Section):
+    """The scene's memory as a detection cue (rugslam.objects.detection.context; needs poses).
+
+    Range images of past sweeps in ``map`` say per cluster whether its space was occupied long
+    before (static evidence: person / trolley candidates become clutter) or seen free (motion
+    evidence: clutter of an object's size becomes class ``other``).
+    """
+
+    enabled: bool = Field(
+        False, description="use the past sweeps' evidence (rugslam map; off: each sweep alone)"
+    )
+    history_s: float = Field(6.0, gt=0, description="s, how far back past sweeps are held")
+    interval_s: float = Field(0.5, gt=0, description="s, one past sweep is held per this interval")
+    resolution_deg: float = Field(1.0, gt=0, description="deg, pixel of the past sweeps' range images")
+    max_points: int = Field(32, ge=1, description="points of each cluster tested (count, evenly spread)")
+    free_margin_m: float = Field(
+        0.3, ge=0, description="m, a past ray must pass a point by this to see it free"
+    )
+    free_margin_per_m: float = Field(0.01, ge=0, description="m per m of range, added to free_margin_m")
+    occupied_margin_m: float = Field(
+        0.3, ge=0, description="m, a past return up to this much nearer than a point (not farther): occupied"
+    )
+    static_min_age_s: float = Field(
+        5.0, ge=0, description="s, static evidence needs a sweep this old that saw the place occupied "
+        "(longer than an actor's stop: the simulator's stop 1-4 s)"
+    )
+    static_min_occupied_share: float = Field(
+        0.5, ge=0, le=1, description="unitless, share of a cluster's points that old sweep saw occupied"
+    )
+    static_max_free_share: float = Field(
+        0.1, ge=0, le=1, description="unitless, static evidence: no past sweep saw more of the cluster free"
+    )
+    motion_min_age_s: float = Field(0.4, ge=0, description="s, motion evidence from sweeps at least this old")
+    motion_max_age_s: float = Field(2.0, ge=0, description="s, motion evidence from sweeps at most this old")
+    motion_min_share: float = Field(
+        0.5, ge=0, le=1, description="unitless, motion evidence: share of a cluster one past sweep saw free"
+    )
+    motion_veto_age_s: float = Field(
+        1.0, ge=0, description="s, no motion evidence where a sweep this old saw the place occupied"
+    )
+    motion_veto_share: float = Field(
+        0.3, ge=0, le=1, description="unitless, share of the cluster that sweep saw occupied (the veto)"
+    )
+    other_max_length_m: float = Field(
+        6.0, gt=0, description="m, longest box side of a moving unknown cluster reported as 'other'"
+    )
+    track_moved_m: float = Field(
+        1.0, ge=0, description="m, a confirmed track that moved this far exempts its clusters (static rule)"
+    )
+    track_exempt_m: float = Field(
+        1.0, ge=0, description="m, clusters this close to such a track's predicted centre are exempt"
+    )
+
+
 class DetectionConfig(Section):
     """Lidar object detection (rugslam.objects.detection.lidar): ground, clusters, a learned classifier.
 
@@ -548,6 +602,10 @@ class DetectionConfig(Section):
     )
     other_min_points: int = Field(
         10, ge=1, description="points an unknown moving cluster needs to be reported as 'other' (count)"
+    )
+    context: SceneContextConfig = Field(
+        default_factory=SceneContextConfig,
+        description="past sweeps' evidence per cluster: static (not an actor) or moved (class 'other')",
     )
 
 

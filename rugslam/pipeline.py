@@ -33,6 +33,7 @@ from rugslam.io.output_set import check_output_dir
 from rugslam.io.plausibility import InputReport, check_inputs
 from rugslam.mapping.removal import StaticMapper
 from rugslam.objects.detection.camera import CameraStage, ImageDetector, camera_stage, make_image_detector
+from rugslam.objects.detection.context import ContextDetector
 from rugslam.objects.detection.lidar import LidarDetector
 from rugslam.objects.landmarks import ObjectLandmarks
 from rugslam.objects.prediction.track_futures import TrackFutures
@@ -161,6 +162,10 @@ class Pipeline:
         self.mapper = StaticMapper(cfg.mapping, voxel_m=cfg.slam.map_export_voxel_m)
         # the object stages: detection in the lidar frame, tracking in map with the estimated pose
         self.detector = LidarDetector(cfg.detection) if objects else None
+        # the scene's memory (detection.context): past sweeps at their poses say which clusters
+        # stood there long before (not actors) and which moved into free space (class "other")
+        use_context = objects and cfg.detection.context.enabled
+        self.context = ContextDetector(cfg.detection, self.detector) if use_context else None
         # a run reports its coasting tracks too (tracks.csv marks them, state=coasting): their
         # predicted boxes keep cleaning an object the detector lost for a few sweeps (the demo:
         # RR 94.2 -> 94.9 %, DA 98.8 -> 99.4 %); `tracking.report_coasting` is for detection files
@@ -223,7 +228,11 @@ class Pipeline:
         result = FrameResult(sweep, estimate)
         if self.detector is not None:
             t0 = time.perf_counter()
-            found = self.detector.detect(result.points(), result.stamp_ns)  # lidar frame
+            if self.context is not None:  # the previous sweep's tracks exempt stopped movers
+                self.context.update_tracks(self.tracks[-1] if self.tracks else None)
+                found = self.context.detect(result.points(), result.stamp_ns, result.T_map_lidar)
+            else:
+                found = self.detector.detect(result.points(), result.stamp_ns)  # lidar frame
             result.detections = FrameDetections.from_detections(result.stamp_ns, found, None)
             if self.camera is not None:  # the image within io.max_image_offset_s, or a lidar-only frame
                 result.detections = self.camera.attach(result.detections, self.camera.detect(frame.image))

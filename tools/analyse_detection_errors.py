@@ -8,6 +8,12 @@ positive (an actor class at score >= 0.5 with no actor of that class within 0.5 
 class most of its points have (trunk, vegetation, rock, terrain) and its point count and range.
 
     python tools/analyse_detection_errors.py out/det/sim00 --every 3
+    python tools/analyse_detection_errors.py /tmp/data/det_train/sim03 --context   # the scene's memory
+
+``--context`` instead sorts every cluster of the sampled sweeps by what it truly is (a moving
+actor, an actor standing still (< 0.2 m/s), trunk, vegetation, rock, terrain) and by what the
+classifier said (actor class or clutter), and counts how many have static and motion evidence
+(rugslam.objects.detection.context, ground-truth poses): the rates its rules trade.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from rugslam.config import DetectionConfig
+from rugslam.objects.detection.context import SceneMemory
 from rugslam.objects.detection.lidar import CLASS_NAMES, LidarDetector, cluster_sweep
 from rugslam.objects.detection.sim_sweeps import iter_labelled_sweeps
 from rugslam.objects.detection.sim_truth import read_truth
@@ -116,17 +123,97 @@ def analyse(recording: Path, cfg: DetectionConfig, every: int, min_score: float 
     }
 
 
+def actor_speeds(truth, index: int, ids: np.ndarray, lag: int = 5) -> np.ndarray:
+    """(G,) m/s horizontal speed of the actors ``ids`` at sweep ``index`` over the ``lag`` sweeps before."""
+    o = truth.objects
+    now = o.select(o.frame == index)
+    before = o.select(o.frame == max(index - lag, 0))
+    dt = max(index - max(index - lag, 0), 1) * 0.1  # the simulator's lidar: 10 Hz
+    out = np.zeros(len(ids))
+    for g, i in enumerate(ids):
+        a, b = now.boxes[now.ids == i], before.boxes[before.ids == i]
+        if len(a) and len(b):
+            out[g] = float(np.hypot(*(a[0, :2] - b[0, :2]))) / dt
+    return out
+
+
+def analyse_context(
+    recording: Path, cfg: DetectionConfig, every: int, variants: list[dict[str, float]]
+) -> dict:
+    """Per rule variant (overrides of ``cfg.context``), counts of static / motion evidence per true
+    kind of cluster and classifier verdict (module doc); evidence computed once for all variants."""
+    detector = LidarDetector(cfg)
+    memory = SceneMemory(cfg.context)
+    truth = read_truth(recording / "ground_truth")
+    rules = [cfg.context.model_copy(update=v) for v in variants]
+    tables: list[dict[str, Counter]] = [{} for _ in rules]
+    sweeps = 0
+    for s in iter_labelled_sweeps(recording):
+        T = truth.T_map_lidar[s.index]
+        if s.index % every == 0 and len(memory):
+            sweeps += 1
+            found = detector.detect_clusters(s.xyz)
+            ev = memory.evidence(s.xyz, found.labels, len(found), T, s.stamp_ns)
+            cls = np.argmax(found.probs, axis=1)
+            objects = truth.objects.select(truth.objects.frame == s.index)
+            speed = dict(zip(objects.ids.tolist(), actor_speeds(truth, s.index, objects.ids), strict=True))
+            kinds = []
+            for c in range(len(found)):
+                inst = s.instance[found.labels == c]
+                actor = np.bincount(inst).argmax() if np.mean(inst > 0) >= 0.5 else 0
+                if actor:
+                    kind = "actor moving" if speed.get(int(actor), 0.0) >= 0.2 else "actor standing"
+                else:
+                    kind = _NAME.get(int(np.bincount(s.semantic[found.labels == c]).argmax()), "?")
+                said = "actor class" if cls[c] != len(CLASS_NAMES) - 1 else "clutter"
+                kinds.append(f"{kind} / called {said}")
+            for rule, table in zip(rules, tables, strict=True):
+                static, moving = ev.static(rule), ev.moving(rule)
+                for c, key in enumerate(kinds):
+                    row = table.setdefault(key, Counter())
+                    row["clusters"] += 1
+                    row["static"] += int(static[c])
+                    row["moving"] += int(moving[c] & ~static[c])
+        memory.remember(s.xyz, T, s.stamp_ns)
+    return {
+        "sweeps": sweeps,
+        "variants": [
+            {"rule": v, "counts": {k: dict(r) for k, r in sorted(t.items())}}
+            for v, t in zip(variants, tables, strict=True)
+        ],
+    }
+
+
+def parse_variants(vary: list[str]) -> list[dict[str, float]]:
+    """``KEY=V1,V2`` strings -> every combination as a list of overrides (one empty: the config)."""
+    out: list[dict[str, float]] = [{}]
+    for item in vary:
+        key, _, values = item.partition("=")
+        out = [{**o, key: float(v)} for o in out for v in values.split(",")]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("recording", help="a simulator recording folder (bag/ and ground_truth/)")
     parser.add_argument("--every", type=int, default=3, help="use every n-th sweep")
     parser.add_argument("--weights", default=None)
+    parser.add_argument("--context", action="store_true", help="the scene's memory evidence per true kind")
+    parser.add_argument(
+        "--vary", action="append", default=[], metavar="KEY=V1,V2",
+        help="with --context: detection.context values to compare (repeatable; every combination)",
+    )
     args = parser.parse_args(argv)
     rec = Path(args.recording)
     if not (rec / "ground_truth" / "objects.csv").is_file():
         print(f"error: {rec} is not a simulator recording", file=sys.stderr)
         return 2
-    print(json.dumps(analyse(rec, DetectionConfig(weights=args.weights), args.every), indent=1))
+    cfg = DetectionConfig(weights=args.weights)
+    if args.context:
+        out = analyse_context(rec, cfg, args.every, parse_variants(args.vary))
+    else:
+        out = analyse(rec, cfg, args.every)
+    print(json.dumps(out, indent=1))
     return 0
 
 

@@ -11,6 +11,13 @@ found; any other actor is "don't care". Ground is scored on points within 40 m.
 
     python tools/bench_detection.py                         # 30 s recordings in out/det
     python tools/bench_detection.py --work out/det/full     # full length (simulated if missing)
+    python tools/bench_detection.py --context               # also with the scene's memory
+
+``--context`` adds rows "+ context": the same clusters through
+rugslam.objects.detection.context (range images of past sweeps at the ground-truth poses:
+person / trolley clusters with static evidence become clutter; clutter with motion evidence
+becomes class "other"), with the CPU ms of the context step alone, the class "other"
+detections per sweep and the share of them on an actor (centre within 1 m of one).
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ import numpy as np
 from rugslam.config import DetectionConfig
 from rugslam.eval.detection import DetectionScore
 from rugslam.geometry import transform_boxes
+from rugslam.objects.detection.context import ContextDetector
 from rugslam.objects.detection.ground import GroundError, LocalGround, PatchworkGround
 from rugslam.objects.detection.lidar import CLASS_NAMES, LidarDetector
 from rugslam.objects.detection.sim_sweeps import RecordingTerrain, iter_labelled_sweeps
@@ -70,8 +78,47 @@ def truth_in_lidar(truth, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return boxes, objects.classes, (objects.lidar_points >= MIN_POINTS) & (rng <= MAX_RANGE_M)
 
 
-def bench_scenario(recording: Path, cfg: DetectionConfig, ground_every: int, log) -> dict:
+class ClassScores:
+    """AP / recall per class and criterion, false positives per threshold: one detector variant."""
+
+    def __init__(self, thresholds: list[float]) -> None:
+        self.scores = {(c, k): DetectionScore(k) for c in CLASSES for k in CRITERIA}
+        self.false_pos = dict.fromkeys(thresholds, 0)
+
+    def add(self, boxes: np.ndarray, probs: np.ndarray, gt: np.ndarray, gt_cls: np.ndarray, must: np.ndarray):
+        cls = np.argmax(probs, axis=1)
+        for name, sem in CLASSES.items():
+            k = CLASS_NAMES.index(name)
+            keep = (cls == k) & (probs[:, k] >= AP_MIN_SCORE)
+            mine = gt_cls == sem
+            for crit in CRITERIA:
+                tp = self.scores[(name, crit)].add(boxes[keep], probs[keep, k], gt[mine], must[mine])
+                if crit == "bev:0.5":
+                    # a false positive: at the reporting threshold, on no actor of its class at all
+                    det = boxes[keep]
+                    d = np.linalg.norm(det[:, None, :2] - gt[mine][None, :, :2], axis=-1)
+                    on_any = (d <= 0.5).any(axis=1) if mine.any() else np.zeros(len(det), bool)
+                    for t in self.false_pos:
+                        self.false_pos[t] += int(np.sum((probs[keep, k] >= t) & ~tp & ~on_any))
+
+    def summary(self, sweeps: int, min_score: float, suffix: str) -> dict:
+        out = {f"fp_per_sweep{suffix}": self.false_pos[min_score] / max(sweeps, 1)}
+        out[f"fp_per_sweep_strict{suffix}"] = self.false_pos[STRICT_SCORE] / max(sweeps, 1)
+        for (name, crit), sc in self.scores.items():
+            out[f"{name} {crit}{suffix}"] = {
+                "ap": sc.ap(),
+                "recall": sc.recall(min_score),
+                "recall_strict": sc.recall(STRICT_SCORE),
+                "positives": sc.positives,
+            }
+        return out
+
+
+def bench_scenario(
+    recording: Path, cfg: DetectionConfig, ground_every: int, log, context: bool = False
+) -> dict:
     detector = LidarDetector(cfg)
+    ctx = ContextDetector(cfg, detector) if context else None
     grounds: dict[str, LocalGround | PatchworkGround] = {"rugslam local": LocalGround(cfg)}
     try:
         grounds["Patchwork++"] = PatchworkGround(cfg)
@@ -79,11 +126,11 @@ def bench_scenario(recording: Path, cfg: DetectionConfig, ground_every: int, log
         log(f"Patchwork++ left out: {exc}")
     truth = read_truth(recording / "ground_truth")
     terrain = RecordingTerrain(recording)
-    scores = {(c, k): DetectionScore(k) for c in CLASSES for k in CRITERIA}
-    ground_scores = {k: GroundScore() for k in grounds}
-    cpu_ms, wall_ms, sweeps = [], [], 0
     thresholds = sorted({cfg.min_score, STRICT_SCORE})
-    false_pos = dict.fromkeys(thresholds, 0)
+    plain, with_ctx = ClassScores(thresholds), ClassScores(thresholds)
+    ground_scores = {k: GroundScore() for k in grounds}
+    cpu_ms, wall_ms, ctx_ms, sweeps = [], [], [], 0
+    others, others_on_actor = 0, 0
     for s in iter_labelled_sweeps(recording):
         t0, w0 = time.process_time(), time.perf_counter()
         found = detector.detect_clusters(s.xyz)
@@ -91,20 +138,17 @@ def bench_scenario(recording: Path, cfg: DetectionConfig, ground_every: int, log
         wall_ms.append(1000 * (time.perf_counter() - w0))
         sweeps += 1
         gt, gt_cls, must = truth_in_lidar(truth, s.index)
-        cls = np.argmax(found.probs, axis=1)
-        for name, sem in CLASSES.items():
-            k = CLASS_NAMES.index(name)
-            keep = (cls == k) & (found.probs[:, k] >= AP_MIN_SCORE)
-            mine = gt_cls == sem
-            for crit in CRITERIA:
-                tp = scores[(name, crit)].add(found.boxes[keep], found.probs[keep, k], gt[mine], must[mine])
-                if crit == "bev:0.5":
-                    # a false positive: at the reporting threshold, on no actor of its class at all
-                    det = found.boxes[keep]
-                    d = np.linalg.norm(det[:, None, :2] - gt[mine][None, :, :2], axis=-1)
-                    on_any = (d <= 0.5).any(axis=1) if mine.any() else np.zeros(len(det), bool)
-                    for t in thresholds:
-                        false_pos[t] += int(np.sum((found.probs[keep, k] >= t) & ~tp & ~on_any))
+        plain.add(found.boxes, found.probs, gt, gt_cls, must)
+        if ctx is not None:
+            t0 = time.process_time()
+            r = ctx.apply(found, s.xyz, s.stamp_ns, truth.T_map_lidar[s.index])
+            ctx_ms.append(1000 * (time.process_time() - t0))
+            with_ctx.add(r.found.boxes, r.found.probs, gt, gt_cls, must)
+            moved = r.found.boxes[r.moved & (found.counts >= cfg.other_min_points)]
+            others += len(moved)
+            if len(moved) and len(gt):
+                d = np.linalg.norm(moved[:, None, :2] - gt[None, :, :2], axis=-1)
+                others_on_actor += int(np.sum(d.min(axis=1) <= 1.0))
         if s.index % ground_every == 0:
             near = np.hypot(s.xyz[:, 0], s.xyz[:, 1]) <= MAX_RANGE_M
             _, slope = terrain.truth(s.index, s.xyz[near])
@@ -116,17 +160,15 @@ def bench_scenario(recording: Path, cfg: DetectionConfig, ground_every: int, log
                 ground_scores[name].add(pred, is_ground, slope > STEEP_DEG)
         if sweeps % 100 == 0:
             log(f"{recording.name}: {sweeps} sweeps")
-    out = {"sweeps": sweeps, "fp_per_sweep": false_pos[cfg.min_score] / max(sweeps, 1)}
-    out["fp_per_sweep_strict"] = false_pos[STRICT_SCORE] / max(sweeps, 1)
+    out = {"sweeps": sweeps, **plain.summary(sweeps, cfg.min_score, "")}
     out["cpu_ms_median"], out["cpu_ms_mean"] = float(np.median(cpu_ms)), float(np.mean(cpu_ms))
     out["wall_ms_median"] = float(np.median(wall_ms))
-    for (name, crit), sc in scores.items():
-        out[f"{name} {crit}"] = {
-            "ap": sc.ap(),
-            "recall": sc.recall(cfg.min_score),
-            "recall_strict": sc.recall(STRICT_SCORE),
-            "positives": sc.positives,
-        }
+    if ctx is not None:
+        out.update(with_ctx.summary(sweeps, cfg.min_score, " context"))
+        out["context_cpu_ms_median"] = float(np.median(ctx_ms))
+        out["context_cpu_ms_mean"] = float(np.mean(ctx_ms))
+        out["other_per_sweep"] = others / max(sweeps, 1)
+        out["other_on_actor_share"] = others_on_actor / max(others, 1)
     for name, g in ground_scores.items():
         (p, r), (ps, rs) = g.pr(0), g.pr(1)
         out[f"ground {name}"] = {"precision": p, "recall": r, "steep_precision": ps, "steep_recall": rs,
@@ -142,12 +184,28 @@ def tables(results: dict[str, dict]) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for scen, r in results.items():
-        for name in CLASSES:
-            a, b = r[f"{name} bev:0.5"], r[f"{name} iou:0.25"]
+        for suffix in ("", " context"):
+            if f"fp_per_sweep{suffix}" not in r:
+                continue
+            ms = r["cpu_ms_median"] if not suffix else r["cpu_ms_median"] + r["context_cpu_ms_median"]
+            for name in CLASSES:
+                a, b = r[f"{name} bev:0.5{suffix}"], r[f"{name} iou:0.25{suffix}"]
+                label = name + (" + context" if suffix else "")
+                lines.append(
+                    f"| {scen} | {r['sweeps']} | {label} | {a['ap']:.3f} | {a['recall']:.3f} | {b['ap']:.3f} "
+                    f"| {b['recall']:.3f} | {a['positives']} | {r[f'fp_per_sweep{suffix}']:.3f} "
+                    f"| {a['recall_strict']:.3f} | {r[f'fp_per_sweep_strict{suffix}']:.3f} | {ms:.1f} |"
+                )
+    if any("other_per_sweep" in r for r in results.values()):
+        lines += [
+            "",
+            "| scenario | context CPU ms/sweep (median, mean) | class other per sweep | other on an actor |",
+            "|---|---|---|---|",
+        ]
+        for scen, r in results.items():
             lines.append(
-                f"| {scen} | {r['sweeps']} | {name} | {a['ap']:.3f} | {a['recall']:.3f} | {b['ap']:.3f} "
-                f"| {b['recall']:.3f} | {a['positives']} | {r['fp_per_sweep']:.3f} "
-                f"| {a['recall_strict']:.3f} | {r['fp_per_sweep_strict']:.3f} | {r['cpu_ms_median']:.1f} |"
+                f"| {scen} | {r['context_cpu_ms_median']:.1f}, {r['context_cpu_ms_mean']:.1f} "
+                f"| {r['other_per_sweep']:.3f} | {r['other_on_actor_share']:.2f} |"
             )
     lines += [
         "",
@@ -176,6 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ground-every", type=int, default=10, help="score the ground on every n-th sweep")
     parser.add_argument("--json", default=None, help="write the numbers as JSON here")
     parser.add_argument("--weights", default=None, help="classifier weights (default: the shipped ones)")
+    parser.add_argument("--context", action="store_true", help="also score with the scene's memory")
     args = parser.parse_args(argv)
 
     import torch
@@ -189,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     for scen in args.scenarios:
         recording = ensure_recording(Path(args.work), scen, args.duration)
-        results[scen] = bench_scenario(recording, cfg, args.ground_every, log)
+        results[scen] = bench_scenario(recording, cfg, args.ground_every, log, args.context)
         log(json.dumps(results[scen]))
     print(tables(results))
     if args.json:

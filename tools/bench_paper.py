@@ -13,6 +13,7 @@ sensor detector) on sim00..sim02, each stage beside its baseline on the same dat
 - timing: the run's per-stage mean ms (summary.json) beside the paper's 83 ms per frame.
 
     python tools/bench_paper.py [--duration 30] [--scenarios sim00 sim01 sim02] [--work out/paper]
+                                [--config overrides.yaml]   # e.g. detection.context.enabled: true
 
 (`make bench BENCH=paper`). Runs are kept in ``--work`` and reused when complete.
 """
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rugslam.config import Config
+from rugslam.config import Config, load_config
 from rugslam.eval.map_quality import evaluate_map
 from rugslam.eval.run import aligned_reports, evaluate_run, matched_sweeps, score_predictions, truth_on
 from rugslam.eval.tracking_sim import score
@@ -190,8 +191,9 @@ def main() -> int:
     ap.add_argument("--scenarios", nargs="+", default=["sim00", "sim01", "sim02"])
     ap.add_argument("--duration", type=float, default=30.0, help="s simulated per scenario (0: full length)")
     ap.add_argument("--work", type=Path, default=Path("out/paper"))
+    ap.add_argument("--config", type=Path, default=None, help="YAML overrides of the defaults (own --work)")
     args = ap.parse_args()
-    cfg = Config()
+    cfg = load_config(args.config)
     rows = {n: scenario(n, args.work, args.duration or None, cfg) for n in args.scenarios}
 
     print("\nTable I, tracking (paper's MOTA / MOTP (m) / OCA at 0.5 m, %):")

@@ -442,6 +442,46 @@ detection:
   min_score: 0.5
   # points an unknown moving cluster needs to be reported as 'other' (count)
   other_min_points: 10
+  # past sweeps' evidence per cluster: static (not an actor) or moved (class 'other')
+  context:
+    # use the past sweeps' evidence (rugslam map; off: each sweep alone)
+    enabled: false
+    # s, how far back past sweeps are held
+    history_s: 6.0
+    # s, one past sweep is held per this interval
+    interval_s: 0.5
+    # deg, pixel of the past sweeps' range images
+    resolution_deg: 1.0
+    # points of each cluster tested (count, evenly spread)
+    max_points: 32
+    # m, a past ray must pass a point by this to see it free
+    free_margin_m: 0.3
+    # m per m of range, added to free_margin_m
+    free_margin_per_m: 0.01
+    # m, a past return up to this much nearer than a point (not farther): occupied
+    occupied_margin_m: 0.3
+    # s, static evidence needs a sweep this old that saw the place occupied (longer than an actor's stop: the simulator's stop 1-4 s)
+    static_min_age_s: 5.0
+    # unitless, share of a cluster's points that old sweep saw occupied
+    static_min_occupied_share: 0.5
+    # unitless, static evidence: no past sweep saw more of the cluster free
+    static_max_free_share: 0.1
+    # s, motion evidence from sweeps at least this old
+    motion_min_age_s: 0.4
+    # s, motion evidence from sweeps at most this old
+    motion_max_age_s: 2.0
+    # unitless, motion evidence: share of a cluster one past sweep saw free
+    motion_min_share: 0.5
+    # s, no motion evidence where a sweep this old saw the place occupied
+    motion_veto_age_s: 1.0
+    # unitless, share of the cluster that sweep saw occupied (the veto)
+    motion_veto_share: 0.3
+    # m, longest box side of a moving unknown cluster reported as 'other'
+    other_max_length_m: 6.0
+    # m, a confirmed track that moved this far exempts its clusters (static rule)
+    track_moved_m: 1.0
+    # m, clusters this close to such a track's predicted centre are exempt
+    track_exempt_m: 1.0
 # camera object detection: image boxes for fusion
 camera:
   # image detector: a YOLO-style ONNX model (onnx_model), or none (lidar-only)
