@@ -164,7 +164,9 @@ def _detect(args: argparse.Namespace) -> int:
 
     _at_least("--max-frames", args.max_frames, 1)
     cfg = load_config(args.config)
-    run = detect_bag(args.bag, args.output, cfg, args.lidar_topic, args.max_frames, progress=not args.quiet)
+    run = detect_bag(
+        args.bag, args.output, cfg, args.lidar_topic, args.max_frames, not args.quiet, args.poses
+    )
     print(run.format())
     return 0
 
@@ -371,6 +373,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="YAML file to overlay on the defaults (detection:, camera:)")
     p.add_argument("--lidar-topic", help="PointCloud2 topic (default: found by type)")
     p.add_argument("--max-frames", type=int, default=None, help="stop after this many sweeps")
+    p.add_argument(
+        "--poses",
+        help="TUM file of each sweep's pose (a map run's poses_tum.txt): also use the scene's memory "
+        "(static clusters are not actors, movers come out as class other)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
     track = sub.add_parser("track", help="track objects in detection files")

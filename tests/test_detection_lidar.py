@@ -125,3 +125,19 @@ def test_other_detections_only_for_unknown_movers():
     assert [d.class_id for d in out] == [OTHER_CLASS_ID]  # the person is not repeated, 3 points too few
     assert out[0].box.center[0] == 5.0 and 0.5 <= out[0].score <= 1.0 and out[0].stamp_ns == 7
     assert other_detections(7, found, np.zeros(3, bool)) == []
+
+
+def test_rugslam_detect_with_poses_uses_the_scene_memory(recording, tmp_path, capsys):
+    poses = recording / "ground_truth" / "lidar_poses_tum.txt"
+    out = tmp_path / "ctx"
+    assert main(["detect", str(recording / "bag"), "-o", str(out), "--poses", str(poses), "-q"]) == 0
+    assert (out / "detections_lidar.csv").read_text().splitlines()[0] == CSV_HEADER
+    # poses of other stamps (shifted by 1 s): one line naming the file, no CSV
+    shifted = tmp_path / "shifted.txt"
+    rows = [line.split() for line in poses.read_text().splitlines() if line and not line.startswith("#")]
+    shifted.write_text("".join(" ".join([f"{float(r[0]) + 1.0:.9f}", *r[1:]]) + "\n" for r in rows))
+    capsys.readouterr()
+    rc = main(["detect", str(recording / "bag"), "-o", str(tmp_path / "o"), "--poses", str(shifted), "-q"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err and "shifted.txt" in err and "no pose within" in err
+    assert not (tmp_path / "o" / "detections_lidar.csv").exists()

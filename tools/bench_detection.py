@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rugslam.config import DetectionConfig
+from rugslam.config import DetectionConfig, load_config
 from rugslam.eval.detection import DetectionScore
 from rugslam.geometry import transform_boxes
 from rugslam.objects.detection.context import ContextDetector
@@ -235,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", default=None, help="write the numbers as JSON here")
     parser.add_argument("--weights", default=None, help="classifier weights (default: the shipped ones)")
     parser.add_argument("--context", action="store_true", help="also score with the scene's memory")
+    parser.add_argument("--config", default=None, help="YAML overrides; its detection section is used")
     args = parser.parse_args(argv)
 
     import torch
@@ -244,7 +245,9 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    cfg = DetectionConfig(weights=args.weights)
+    cfg = load_config(args.config).detection
+    if args.weights:
+        cfg = cfg.model_copy(update={"weights": args.weights})
     results = {}
     for scen in args.scenarios:
         recording = ensure_recording(Path(args.work), scen, args.duration)

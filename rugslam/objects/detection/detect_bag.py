@@ -7,6 +7,13 @@ static map decides movers, see rugslam.objects.detection.lidar), the classifier 
 and the box in the lidar frame (m, rad). Sweeps are used as recorded: without odometry
 there is no motion to deskew them with (at walking speeds the distortion is centimetres).
 
+Without poses each sweep is classified alone. Given a TUM file of each sweep's pose
+(``poses``: a `rugslam map` run's poses_tum.txt, a simulator's lidar_poses_tum.txt), the
+scene's memory runs too (rugslam.objects.detection.context): clusters that stood there long
+before are not persons or trolleys, clutter that moved into free space is written as
+``other``. No tracker runs here, so a person standing longer than
+``detection.context.static_min_age_s`` is dropped (`rugslam map` exempts moved tracks).
+
 The image file (:mod:`rugslam.objects.detection.camera`) has the columns
 ``stamp_ns,frame,class,score,u_min,v_min,u_max,v_max``: the same sweep keys, and the boxes (px)
 found in the image matched to that sweep by stamp (``io.max_image_offset_s``). It is written
@@ -22,9 +29,12 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from rugslam.config import Config
 from rugslam.errors import BagError
-from rugslam.types import Detection, Sweep
+from rugslam.io.poses import PoseFileError
+from rugslam.types import NS_PER_S, Detection, Sweep, Trajectory
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +96,19 @@ def csv_rows(frame: int, detections: list[Detection]) -> list[str]:
     return rows
 
 
+#: s, largest difference between a sweep's stamp and the pose given for it
+POSE_TOLERANCE_S = 0.005
+
+
+def sweep_pose(trajectory: Trajectory, stamp_ns: int, index: int, source: str | Path) -> np.ndarray:
+    """(4, 4) the pose of the sweep at ``stamp_ns`` (the nearest within POSE_TOLERANCE_S)."""
+    k = int(np.argmin(np.abs(trajectory.stamps_ns - stamp_ns))) if len(trajectory.stamps_ns) else -1
+    if k < 0 or abs(int(trajectory.stamps_ns[k]) - stamp_ns) > POSE_TOLERANCE_S * NS_PER_S:
+        ms = POSE_TOLERANCE_S * 1e3
+        raise PoseFileError(f"{source}: no pose within {ms:g} ms of sweep {index}'s stamp")
+    return trajectory.poses[k]
+
+
 def detect_bag(
     bag_path: str | Path,
     output: str | Path,
@@ -93,9 +116,11 @@ def detect_bag(
     lidar_topic: str | None = None,
     max_frames: int | None = None,
     progress: bool = False,
+    poses: str | Path | None = None,
 ) -> DetectRun:
     """Detect objects in every sweep of ``bag_path`` (and its matched image, with a camera
-    detector); write OUT/detections_lidar.csv (and OUT/detections_image.csv) atomically."""
+    detector); write OUT/detections_lidar.csv (and OUT/detections_image.csv) atomically.
+    ``poses``: a TUM file with each sweep's T_map_lidar, for the scene's memory (module doc)."""
     from tqdm import tqdm
 
     from rugslam.io.bag_reader import open_bag
@@ -108,6 +133,13 @@ def detect_bag(
     cfg = cfg or Config()
     out = check_output_dir(output)
     detector = LidarDetector(cfg.detection)  # a bad weights file fails here, before the bag is read
+    context = None
+    if poses is not None:  # a missing or malformed pose file fails here too
+        from rugslam.io.poses import read_tum
+        from rugslam.objects.detection.context import ContextDetector
+
+        trajectory = read_tum(poses)
+        context = ContextDetector(cfg.detection, detector)
     image_detector = make_image_detector(cfg.camera)  # and so does a missing or corrupt ONNX model
     run = DetectRun(out)
     rows = [CSV_HEADER]
@@ -144,7 +176,11 @@ def detect_bag(
                     if run.empty_sweeps == 1:
                         log.warning("%s: sweep %d has no valid point (further ones counted)", bag_path, index)
                     continue
-                found = detector.detect(sweep.xyz, sweep.stamp_ns)
+                if context is not None:
+                    T = sweep_pose(trajectory, sweep.stamp_ns, index, poses)
+                    found = context.detect(sweep.xyz, sweep.stamp_ns, T)
+                else:
+                    found = detector.detect(sweep.xyz, sweep.stamp_ns)
                 run.detections += len(found)
                 rows += csv_rows(index, found)
         finally:
