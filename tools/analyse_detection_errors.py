@@ -13,7 +13,8 @@ class most of its points have (trunk, vegetation, rock, terrain) and its point c
 ``--context`` instead sorts every cluster of the sampled sweeps by what it truly is (a moving
 actor, an actor standing still (< 0.2 m/s), trunk, vegetation, rock, terrain) and by what the
 classifier said (actor class or clutter), and counts how many have static and motion evidence
-(rugslam.objects.detection.context, ground-truth poses): the rates its rules trade.
+(rugslam.objects.detection.context, ground-truth poses; "moving" counts the clusters with
+enough points and an object's size, as class "other" takes them): the rates its rules trade.
 """
 
 from __future__ import annotations
@@ -167,13 +168,16 @@ def analyse_context(
                     kind = _NAME.get(int(np.bincount(s.semantic[found.labels == c]).argmax()), "?")
                 said = "actor class" if cls[c] != len(CLASS_NAMES) - 1 else "clutter"
                 kinds.append(f"{kind} / called {said}")
+            # "other" candidates as ContextDetector takes them: enough points, an object's size
+            reportable = found.counts >= cfg.other_min_points
             for rule, table in zip(rules, tables, strict=True):
                 static, moving = ev.static(rule), ev.moving(rule)
+                moving &= ~static & reportable & (found.boxes[:, 4:6].max(axis=1) <= rule.other_max_length_m)
                 for c, key in enumerate(kinds):
                     row = table.setdefault(key, Counter())
                     row["clusters"] += 1
                     row["static"] += int(static[c])
-                    row["moving"] += int(moving[c] & ~static[c])
+                    row["moving"] += int(moving[c])
         memory.remember(s.xyz, T, s.stamp_ns)
     return {
         "sweeps": sweeps,

@@ -40,7 +40,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from rugslam.config import DetectionConfig, SceneContextConfig
-from rugslam.geometry import transform_points
 from rugslam.mapping.visibility import RangeImage
 from rugslam.objects.detection.classifier import CLASS_NAMES
 from rugslam.objects.detection.lidar import LidarDetector, SweepClusters, detections_of, other_detections
@@ -89,6 +88,16 @@ class ClusterEvidence:
         return free & (self._most(self.occupied, cfg.motion_veto_age_s) < cfg.motion_veto_share)
 
 
+def to_map(T_map_lidar: np.ndarray, xyz: np.ndarray) -> np.ndarray:
+    """(N, 3) float64 points moved by a pose, without BLAS.
+
+    Why not ``points @ R.T``: a multi-threaded OpenBLAS spends some 30x the CPU on this
+    (N, 3) x (3, 3) product when the machine's cores are busy (40 ms against 1.3 ms for 135k
+    points on this 2-core machine), and a sweep is transformed once per held image."""
+    p = np.asarray(xyz, np.float64).reshape(-1, 3)
+    return np.einsum("ij,nj->ni", T_map_lidar[:3, :3], p) + T_map_lidar[:3, 3]
+
+
 def sample_cluster_points(
     labels: np.ndarray, n_clusters: int, max_points: int
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -116,6 +125,7 @@ class SceneMemory:
         self.cfg = cfg or SceneContextConfig()
         keep = int(np.ceil(self.cfg.history_s / self.cfg.interval_s)) + 1
         self.images: deque[tuple[int, RangeImage]] = deque(maxlen=keep)  # (stamp_ns, image), oldest first
+        self._stack: np.ndarray | None = None  # (J, pixels) the held images, flat (rebuilt on change)
 
     def __len__(self) -> int:
         return len(self.images)
@@ -125,35 +135,56 @@ class SceneMemory:
         ``interval_s`` has passed since the last one held; True if it was held."""
         if self.images and (stamp_ns - self.images[-1][0]) < self.cfg.interval_s * NS_PER_S * 0.999:
             return False
-        pts = transform_points(T_map_lidar, np.asarray(xyz, float).reshape(-1, 3))
+        pts = to_map(T_map_lidar, xyz)
         self.images.append((int(stamp_ns), RangeImage(pts, T_map_lidar, self.cfg.resolution_deg)))
+        self._stack = None
         return True
 
     def evidence(
-        self, xyz: np.ndarray, labels: np.ndarray, n_clusters: int, T_map_lidar: np.ndarray, stamp_ns: int
+        self,
+        xyz: np.ndarray,
+        labels: np.ndarray,
+        n_clusters: int,
+        T_map_lidar: np.ndarray,
+        stamp_ns: int,
+        test: np.ndarray | None = None,
     ) -> ClusterEvidence:
         """Evidence per cluster of the current sweep: points (N, 3) m in the lidar frame, their
         cluster ``labels`` (N,) (-1 none), the sweep's pose and stamp (held images that are not
-        older than it are left out, so remembering first changes nothing)."""
+        older than it are left out, so remembering first changes nothing). ``test`` (C,) bool:
+        the clusters to test (default all; the others get no evidence), for speed."""
         c = self.cfg
-        past = [(t, im) for t, im in self.images if t < stamp_ns]
-        if not past or n_clusters == 0:
+        use = np.array([t < stamp_ns for t, _ in self.images], bool)
+        if not np.any(use) or n_clusters == 0:
             return ClusterEvidence.none(n_clusters)
-        idx, seg = sample_cluster_points(np.asarray(labels), n_clusters, c.max_points)
-        q = transform_points(T_map_lidar, np.asarray(xyz, float)[idx])
+        labels = np.asarray(labels)
+        if test is not None:
+            tested_cluster = np.asarray(test, bool)[np.maximum(labels, 0)]
+            labels = np.where((labels >= 0) & tested_cluster, labels, -1)
+        idx, seg = sample_cluster_points(labels, n_clusters, c.max_points)
+        q = to_map(T_map_lidar, np.asarray(xyz)[idx])
+        if self._stack is None:
+            self._stack = np.stack([im.image.ravel() for _, im in self.images])
+        held = np.flatnonzero(use)
+        grid = self.images[0][1].grid
+        origins = np.array([self.images[j][1].origin for j in held])
+        # (J, M) offsets from each past sensor origin: every past sweep in one batch
+        dx, dy, dz = ((q[:, k][None, :] - origins[:, k][:, None]).astype(np.float32) for k in range(3))
+        pix, rng = grid.project(dx, dy, dz)
+        scan = self._stack.ravel()[pix + (held * self._stack.shape[1])[:, None]]  # 0: no ray around returned
+        known = scan > 0
+        seen_free = known & (scan > rng + np.float32(c.free_margin_m) + np.float32(c.free_margin_per_m) * rng)
+        # occupied: a return about where the point is, or a little nearer (the same trunk's
+        # near side seen from another pose), neither seen through nor hidden far behind
+        seen_there = known & ~seen_free & (scan >= rng - np.float32(c.occupied_margin_m))
         tested = np.maximum(np.bincount(seg, minlength=n_clusters), 1)
-        free = np.zeros((n_clusters, len(past)))
-        occupied = np.zeros((n_clusters, len(past)))
-        for j, (_, image) in enumerate(past):
-            scan, rng = image.ranges(q)  # 0 where no ray around returned: no evidence
-            known = scan > 0
-            seen_free = known & (scan > rng + c.free_margin_m + c.free_margin_per_m * rng)
-            # occupied: a return about where the point is, or a little nearer (the same trunk's
-            # near side seen from another pose), neither seen through nor hidden far behind
-            seen_there = known & ~seen_free & (scan >= rng - c.occupied_margin_m)
-            free[:, j] = np.bincount(seg, seen_free, n_clusters) / tested
-            occupied[:, j] = np.bincount(seg, seen_there, n_clusters) / tested
-        ages = np.array([(stamp_ns - t) / NS_PER_S for t, _ in past])
+        j = np.repeat(np.arange(len(held)), len(seg))
+        key = np.tile(seg, len(held)) * len(held) + j
+        shape = (n_clusters, len(held))
+        n = n_clusters * len(held)
+        free = np.bincount(key, seen_free.ravel(), n).reshape(shape) / tested[:, None]
+        occupied = np.bincount(key, seen_there.ravel(), n).reshape(shape) / tested[:, None]
+        ages = np.array([(stamp_ns - self.images[k][0]) / NS_PER_S for k in held])
         return ClusterEvidence(free, occupied, ages)
 
 
@@ -241,22 +272,25 @@ class ContextDetector:
     ) -> ContextResult:
         """The context on a sweep's clusters ``found`` (of its points xyz (N, 3) m, lidar frame);
         then the sweep is remembered. Call once per sweep, in time order."""
-        ev = self.memory.evidence(xyz, found.labels, len(found), T_map_lidar, stamp_ns)
-        self.memory.remember(xyz, T_map_lidar, stamp_ns)
+        c = self.cfg.context
         cls = np.argmax(found.probs, axis=1) if len(found) else np.zeros(0, np.int64)
         actor = cls != _CLUTTER
-        c = self.cfg.context
+        size_ok = np.max(found.boxes[:, 4:6], axis=1, initial=0.0) <= c.other_max_length_m
+        # only the clusters a rule can change are tested: actor candidates (static rule) and
+        # clutter big enough to be reported as "other" (motion rule)
+        candidate = (cls == _CLUTTER) & size_ok & (found.counts >= self.cfg.other_min_points)
+        ev = self.memory.evidence(xyz, found.labels, len(found), T_map_lidar, stamp_ns, actor | candidate)
+        self.memory.remember(xyz, T_map_lidar, stamp_ns)
         static = ev.static(c)
         exempt = np.zeros(len(found), bool)
         if np.any(actor & static):
-            centres = transform_points(T_map_lidar, found.boxes[:, :3])
+            centres = to_map(T_map_lidar, found.boxes[:, :3])
             exempt = self.tracks.exempt(centres, stamp_ns)
         demoted = actor & static & ~exempt
         probs = found.probs.copy()
         probs[demoted] = 0.0
         probs[demoted, _CLUTTER] = 1.0
-        size_ok = np.max(found.boxes[:, 4:6], axis=1, initial=0.0) <= c.other_max_length_m
-        moved = ev.moving(c) & ~static & (cls == _CLUTTER) & size_ok
+        moved = ev.moving(c) & ~static & candidate
         out = SweepClusters(found.boxes, probs, found.counts, found.labels)
         return ContextResult(out, moved, ev, demoted, exempt)
 
