@@ -512,6 +512,9 @@ class SceneContextConfig(Section):
     enabled: bool = Field(
         False, description="use the past sweeps' evidence (rugslam map; off: each sweep alone)"
     )
+    report_other: bool = Field(
+        True, description="clutter with motion evidence comes out as class 'other' (off: static rule only)"
+    )
     history_s: float = Field(6.0, gt=0, description="s, how far back past sweeps are held")
     interval_s: float = Field(0.5, gt=0, description="s, one past sweep is held per this interval")
     resolution_deg: float = Field(1.0, gt=0, description="deg, pixel of the past sweeps' range images")
@@ -534,15 +537,18 @@ class SceneContextConfig(Section):
         0.1, ge=0, le=1, description="unitless, static evidence: no past sweep saw more of the cluster free"
     )
     motion_min_age_s: float = Field(0.4, ge=0, description="s, motion evidence from sweeps at least this old")
-    motion_max_age_s: float = Field(2.0, ge=0, description="s, motion evidence from sweeps at most this old")
+    motion_max_age_s: float = Field(3.0, ge=0, description="s, motion evidence from sweeps at most this old")
     motion_min_share: float = Field(
         0.5, ge=0, le=1, description="unitless, motion evidence: share of a cluster one past sweep saw free"
+    )
+    motion_min_sweeps: int = Field(
+        3, ge=1, description="past sweeps (count) in that age window that must each show motion evidence"
     )
     motion_veto_age_s: float = Field(
         1.0, ge=0, description="s, no motion evidence where a sweep this old saw the place occupied"
     )
     motion_veto_share: float = Field(
-        0.3, ge=0, le=1, description="unitless, share of the cluster that sweep saw occupied (the veto)"
+        0.1, ge=0, le=1, description="unitless, share of the cluster that sweep saw occupied (the veto)"
     )
     other_max_length_m: float = Field(
         6.0, gt=0, description="m, longest box side of a moving unknown cluster reported as 'other'"

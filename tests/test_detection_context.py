@@ -94,12 +94,15 @@ def test_a_box_moving_into_free_space_has_motion_evidence():
     cfg = SceneContextConfig()
     memory = SceneMemory(cfg)
     wall = box_at(25.0, 0.0, size=2.0, height=3.0)  # something behind: the past rays end on it
-    xyz, _ = cast(pose(0.0), [wall, box_at(12.0, -3.0)])
-    memory.remember(xyz, pose(0.0), T0)
-    # 1 s later the box stands where the rays went through to the wall
-    ev = evidence_of_box(memory, pose(1.0), [wall, box_at(12.0, 0.0)], 1, T0 + NS_PER_S)
-    assert ev.free[0, 0] > 0.6  # its lowest points: the past rays hit the ground just behind them
+    for k in range(3):  # three past sweeps, 0.5 s apart, the box elsewhere
+        xyz, _ = cast(pose(0.3 * k), [wall, box_at(12.0, -3.0)])
+        memory.remember(xyz, pose(0.3 * k), T0 + k * NS_PER_S // 2)
+    # then the box stands where their rays went through to the wall
+    ev = evidence_of_box(memory, pose(1.0), [wall, box_at(12.0, 0.0)], 1, T0 + 16 * NS_PER_S // 10)
+    assert np.all(ev.free[0] > 0.6)  # its lowest points: the past rays hit the ground just behind them
     assert ev.moving(cfg).tolist() == [True] and ev.static(cfg).tolist() == [False]
+    # one past sweep is not enough evidence (motion_min_sweeps)
+    assert not ev.moving(cfg.model_copy(update={"motion_min_sweeps": 4})).any()
 
 
 def test_a_box_coming_out_of_occlusion_has_no_motion_evidence():

@@ -446,6 +446,8 @@ detection:
   context:
     # use the past sweeps' evidence (rugslam map; off: each sweep alone)
     enabled: false
+    # clutter with motion evidence comes out as class 'other' (off: static rule only)
+    report_other: true
     # s, how far back past sweeps are held
     history_s: 6.0
     # s, one past sweep is held per this interval
@@ -469,13 +471,15 @@ detection:
     # s, motion evidence from sweeps at least this old
     motion_min_age_s: 0.4
     # s, motion evidence from sweeps at most this old
-    motion_max_age_s: 2.0
+    motion_max_age_s: 3.0
     # unitless, motion evidence: share of a cluster one past sweep saw free
     motion_min_share: 0.5
+    # past sweeps (count) in that age window that must each show motion evidence
+    motion_min_sweeps: 3
     # s, no motion evidence where a sweep this old saw the place occupied
     motion_veto_age_s: 1.0
     # unitless, share of the cluster that sweep saw occupied (the veto)
-    motion_veto_share: 0.3
+    motion_veto_share: 0.1
     # m, longest box side of a moving unknown cluster reported as 'other'
     other_max_length_m: 6.0
     # m, a confirmed track that moved this far exempts its clusters (static rule)

@@ -24,8 +24,9 @@ Per cluster (at most ``max_points`` of its points, evenly spread):
   sweep at least ``static_min_age_s`` old saw at least ``static_min_occupied_share`` of it
   occupied. The age is longer than an actor's stop (the simulator's actors stop 1-4 s), so a
   person who stopped was still elsewhere, or seen through, in that older sweep;
-- **motion evidence**: a sweep at least ``motion_min_age_s`` old saw at least
-  ``motion_min_share`` of it free (the object moved into previously empty space).
+- **motion evidence**: ``motion_min_sweeps`` sweeps ``motion_min_age_s`` to ``motion_max_age_s``
+  old saw at least ``motion_min_share`` of it free (the object moved into previously empty
+  space), and no sweep ``motion_veto_age_s`` or older saw ``motion_veto_share`` of it occupied.
 
 :func:`apply_context` uses both: person / trolley clusters with static evidence become clutter
 (unless a moved confirmed track predicts them: :class:`MovedTracks`), and clutter clusters with
@@ -75,16 +76,16 @@ class ClusterEvidence:
         return never_free & (self._most(self.occupied, cfg.static_min_age_s) >= cfg.static_min_occupied_share)
 
     def moving(self, cfg: SceneContextConfig) -> np.ndarray:
-        """(C,) bool: a sweep ``motion_min_age_s`` to ``motion_max_age_s`` old saw ``motion_min_share``
-        of the cluster free, and none at least ``motion_veto_age_s`` old saw ``motion_veto_share``
-        of it occupied.
+        """(C,) bool: ``motion_min_sweeps`` sweeps ``motion_min_age_s`` to ``motion_max_age_s`` old
+        saw ``motion_min_share`` of the cluster free, and none at least ``motion_veto_age_s`` old
+        saw ``motion_veto_share`` of it occupied.
 
         Why the veto: a thin plant or a post that one sweep's beams happened to miss looks seen
         through; another sweep hit it where it is. A mover was somewhere else in the older sweeps.
         Why the upper age: older sweeps saw today's near places from farther, where their beams
         are sparse and pass beside a thin plant; a mover shows within a second or two."""
-        recent = self._most(self.free, cfg.motion_min_age_s, cfg.motion_max_age_s)
-        free = recent >= cfg.motion_min_share
+        window = (self.ages_s >= cfg.motion_min_age_s) & (self.ages_s <= cfg.motion_max_age_s)
+        free = np.sum(self.free[:, window] >= cfg.motion_min_share, axis=1) >= cfg.motion_min_sweeps
         return free & (self._most(self.occupied, cfg.motion_veto_age_s) < cfg.motion_veto_share)
 
 
@@ -247,8 +248,8 @@ class ContextDetector:
     Per sweep: cluster and classify; the evidence of the held past sweeps per cluster; person /
     trolley clusters with static evidence become clutter unless a moved confirmed track predicts
     them; clutter clusters with motion evidence, at least ``other_min_points`` points and a
-    longest side of at most ``cfg.context.other_max_length_m`` become class ``other``; then
-    this sweep is remembered (one every ``interval_s``).
+    longest side of at most ``cfg.context.other_max_length_m`` become class ``other`` (with
+    ``report_other``); then this sweep is remembered (one every ``interval_s``).
     """
 
     def __init__(self, cfg: DetectionConfig | None = None, detector: LidarDetector | None = None) -> None:
@@ -290,7 +291,7 @@ class ContextDetector:
         probs = found.probs.copy()
         probs[demoted] = 0.0
         probs[demoted, _CLUTTER] = 1.0
-        moved = ev.moving(c) & ~static & candidate
+        moved = ev.moving(c) & ~static & candidate if c.report_other else np.zeros(len(found), bool)
         out = SweepClusters(found.boxes, probs, found.counts, found.labels)
         return ContextResult(out, moved, ev, demoted, exempt)
 
