@@ -1,11 +1,12 @@
 """Benchmark: `rugslam map` with its defaults on real recordings nobody prepared for it.
 
-    python tools/bench_real.py [--data ../shared/data] [--work out/bench_real]
+    python tools/bench_real.py [--data ../shared/data] [--work out/bench_real] [--config overrides.yaml]
 
 - balm_lidar: a real lidar-only recording (2 Hz, no IMU, no ring, no point time, a
   non-repetitive pattern, turns of up to 50 degrees between scans) with the source's own
   lidar-inertial poses: ATE after SE(3) alignment, path length against the reference's, and
-  the run's failed / recovered registrations;
+  the run's failed / recovered registrations, and the confirmed tracks it reports (all false:
+  nothing moves in that scene);
 - kitti_scans: six consecutive real HDL-64E scans (no ground truth): each scan-to-scan motion
   of the run against a plain small_gicp scan-to-scan registration (GICP, 0.25 m voxels, from
   the identity), in cm and degrees.
@@ -15,6 +16,7 @@ The rows print as a Markdown table (the README's).
 from __future__ import annotations
 
 import argparse
+import csv
 import math
 import time
 from pathlib import Path
@@ -23,7 +25,7 @@ import numpy as np
 import small_gicp
 from kitti_scans_clean import map_kitti_scans  # tools/, beside this script
 
-from rugslam.config import Config
+from rugslam.config import Config, load_config
 from rugslam.eval.trajectory import evaluate
 from rugslam.geometry import rotation_angle
 from rugslam.io.kitti_scans import read_kitti_scan
@@ -36,10 +38,10 @@ def path_length(poses: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1).sum())
 
 
-def balm(data: Path, work: Path) -> dict:
+def balm(data: Path, work: Path, cfg: Config) -> dict:
     out = work / "balm"
     started = time.perf_counter()
-    run = run_map(data / "balm_lidar" / "bag", out, Config())
+    run = run_map(data / "balm_lidar" / "bag", out, cfg)
     wall = time.perf_counter() - started
     ref = read_tum(data / "balm_lidar" / "reference_tum.txt")
     est = read_tum(out / "poses_tum.txt")
@@ -54,6 +56,7 @@ def balm(data: Path, work: Path) -> dict:
         "recovered": run.recovered_registrations,
         "sweeps": len(run.sweeps),
         "sweeps_per_s": len(run.sweeps) / wall,
+        "tracks": len({r["track_id"] for r in csv.DictReader((out / "tracks.csv").open())}),
     }
 
 
@@ -96,11 +99,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=Path("../shared/data"))
     parser.add_argument("--work", type=Path, default=Path("out/bench_real"))
+    parser.add_argument("--config", type=Path, default=None, help="YAML overrides of the defaults (balm)")
     args = parser.parse_args(argv)
     args.work.mkdir(parents=True, exist_ok=True)
-    b = balm(args.data, args.work)
+    b = balm(args.data, args.work, load_config(args.config))
     k = kitti(args.data, args.work)
-    print("| recording | measure | rugslam (defaults) | goal |")
+    setting = "defaults" if args.config is None else f"defaults + {args.config.name} on balm"
+    print(f"| recording | measure | rugslam ({setting}) | goal |")
     print("|---|---|---|---|")
     print(f"| balm_lidar ({b['sweeps']} scans, 2 Hz, no IMU) | ATE RMSE (m) | {b['ate_m']:.3f} | < 0.10 |")
     ratio = 100 * (b["length_m"] / b["ref_length_m"] - 1)
@@ -110,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"| balm_lidar | failed / recovered registrations | {b['failed']} / {b['recovered']} | - |")
     print(f"| balm_lidar (a static scene) | points labelled moving (%) | {b['moving_pct']:.3f} | 0 |")
+    print(f"| balm_lidar (a static scene) | confirmed tracks (all false) | {b['tracks']} | 0 |")
     print(
         f"| kitti_scans ({k['pairs']} pairs, HDL-64E) | largest difference from plain small_gicp "
         f"scan-to-scan | {k['max_cm']:.2f} cm, {k['max_deg']:.3f} deg (steps of {k['mean_step_m']:.2f} m) | "
