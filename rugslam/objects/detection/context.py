@@ -28,9 +28,11 @@ Per cluster (at most ``max_points`` of its points, evenly spread):
   old saw at least ``motion_min_share`` of it free (the object moved into previously empty
   space), and no sweep ``motion_veto_age_s`` or older saw ``motion_veto_share`` of it occupied.
 
-:func:`apply_context` uses both: person / trolley clusters with static evidence become clutter
-(unless a moved confirmed track predicts them: :class:`MovedTracks`), and clutter clusters with
-motion evidence and an object's size come out as class ``other``.
+:class:`ContextDetector` uses both: person / trolley clusters with static evidence become
+clutter (unless a moved confirmed track predicts them: :class:`MovedTracks`), and clutter
+clusters with motion evidence and an object's size come out as class ``other``. Cost: the image
+of every ``interval_s``-th sweep, and one batched projection of the tested points (actor
+candidates, and clutter big enough for ``other``) into all held images per sweep.
 """
 
 from __future__ import annotations
@@ -279,7 +281,7 @@ class ContextDetector:
         size_ok = np.max(found.boxes[:, 4:6], axis=1, initial=0.0) <= c.other_max_length_m
         # only the clusters a rule can change are tested: actor candidates (static rule) and
         # clutter big enough to be reported as "other" (motion rule)
-        candidate = (cls == _CLUTTER) & size_ok & (found.counts >= self.cfg.other_min_points)
+        candidate = (cls == _CLUTTER) & size_ok & (found.counts >= self.cfg.other_min_points) & c.report_other
         ev = self.memory.evidence(xyz, found.labels, len(found), T_map_lidar, stamp_ns, actor | candidate)
         self.memory.remember(xyz, T_map_lidar, stamp_ns)
         static = ev.static(c)
@@ -291,7 +293,7 @@ class ContextDetector:
         probs = found.probs.copy()
         probs[demoted] = 0.0
         probs[demoted, _CLUTTER] = 1.0
-        moved = ev.moving(c) & ~static & candidate if c.report_other else np.zeros(len(found), bool)
+        moved = ev.moving(c) & ~static & candidate
         out = SweepClusters(found.boxes, probs, found.counts, found.labels)
         return ContextResult(out, moved, ev, demoted, exempt)
 
