@@ -159,6 +159,10 @@ def test_an_unknown_mover_comes_out_as_class_other():
     centre = transform_points(pose(1.2), last[0].box.center[None, :3])[0]
     assert np.hypot(centre[0] - 12.0, centre[1] - 1.8) < 0.5
     assert all(d.class_id == OTHER_CLASS_ID for f in found for d in f)  # the wall never moves
+    # report_other off: the static rule alone, nothing reported
+    off = cfg.model_copy(update={"context": cfg.context.model_copy(update={"report_other": False})})
+    quiet = ContextDetector(off, LidarDetector(off, _fixed_classifier("clutter")))
+    assert not any(_run(quiet, scenes, [pose(0.3 * k) for k in range(5)]))
 
 
 def test_a_trunk_called_person_is_dropped_but_a_moved_track_keeps_its_person():
