@@ -445,7 +445,7 @@ detection:
   # past sweeps' evidence per cluster: static (not an actor) or moved (class 'other')
   context:
     # use the past sweeps' evidence (rugslam map; off: each sweep alone)
-    enabled: false
+    enabled: true
     # clutter with motion evidence comes out as class 'other' (off: static rule only)
     report_other: true
     # s, how far back past sweeps are held
