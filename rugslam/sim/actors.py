@@ -74,6 +74,7 @@ class ActorHits:
     distance: np.ndarray  # (N,) m, inf where no actor was hit
     index: np.ndarray  # (N,) index into the actor list, -1 where none
     normal: np.ndarray  # (N, 3) unit face normal in map
+    part: np.ndarray  # (N,) index of the part hit (into PARTS[class]), -1 where none
 
 
 class Actors:
@@ -111,6 +112,7 @@ class Actors:
         best = np.full(n_group * n_ray, np.inf)
         index = np.full(n_group * n_ray, -1, np.int64)
         normal = np.zeros((n_group * n_ray, 3))
+        part = np.full(n_group * n_ray, -1, np.int64)
         for m, actor in enumerate(self.actors):
             to_centre = centres[:, m] - origins  # (G, 3)
             dist = np.linalg.norm(to_centre, axis=1)
@@ -128,13 +130,14 @@ class Actors:
             c, s = np.cos(yaws[g, m]), np.sin(yaws[g, m])
             o = _unrotate(-to_centre[g], c, s)
             d = _unrotate(directions[g, r], c, s)
-            hit_dist, local_normal = _first_box_hit(o, d, actor.part_boxes())
+            hit_dist, local_normal, hit_part = _first_box_hit(o, d, actor.part_boxes())
             flat = g * n_ray + r
             closer = hit_dist < best[flat]
             best[flat[closer]] = hit_dist[closer]
             index[flat[closer]] = m
             normal[flat[closer]] = _rotate(local_normal[closer], c[closer], s[closer])
-        return ActorHits(best, index, normal)
+            part[flat[closer]] = hit_part[closer]
+        return ActorHits(best, index, normal, part)
 
 
 def _unrotate(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -147,17 +150,20 @@ def _rotate(v: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
     return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1], v[:, 2]], axis=1)
 
 
-def _first_box_hit(o: np.ndarray, d: np.ndarray, parts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _first_box_hit(
+    o: np.ndarray, d: np.ndarray, parts: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Slab test of rays (origins o, directions d, (N, 3)) against axis-aligned boxes (P, 2, 3).
 
-    Returns the distance to the nearest entry (inf: miss; rays starting inside a box miss it)
-    and the outward normal (N, 3) of the face entered.
+    Returns the distance to the nearest entry (inf: miss; rays starting inside a box miss it),
+    the outward normal (N, 3) of the face entered and the index (N,) of the box entered (-1: miss).
     """
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = 1.0 / d
         best = np.full(len(o), np.inf)
         axis = np.zeros(len(o), np.int64)
-        for lo, hi in parts:
+        part = np.full(len(o), -1, np.int64)
+        for p, (lo, hi) in enumerate(parts):
             t1, t2 = (lo - o) * inv, (hi - o) * inv
             near, far = np.fmin(t1, t2), np.fmax(t1, t2)
             # max / min over the 3 axes, column by column: a short-axis reduction is far slower
@@ -166,7 +172,8 @@ def _first_box_hit(o: np.ndarray, d: np.ndarray, parts: np.ndarray) -> tuple[np.
             hit = (t_in <= t_out) & (t_in > 0) & (t_in < best)
             best[hit] = t_in[hit]
             axis[hit] = near[hit].argmax(axis=1)
+            part[hit] = p
     normal = np.zeros((len(o), 3))
     rows = np.arange(len(o))
     normal[rows, axis] = -np.sign(d[rows, axis])
-    return best, normal
+    return best, normal, part

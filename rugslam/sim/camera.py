@@ -2,7 +2,8 @@
 
 Pixel (u, v) looks along K^-1 [u, v, 1] in the optical frame (z forward, x right, y down;
 pixel centres at integer coordinates, as OpenCV and CameraInfo mean it). Surfaces get a
-per-class colour with per-face texture, Lambertian sun light plus ambient, and haze towards
+per-class colour with per-face texture (actors: a colour per part and actor, from
+:mod:`rugslam.sim.appearance`), Lambertian sun light plus ambient, and haze towards
 a sky gradient with distance. The render also tells which actor each pixel shows.
 """
 
@@ -18,7 +19,7 @@ from rugslam.sim.scenario import CameraSpec
 from rugslam.sim.world import World
 from rugslam.types import CameraInfo, Image, SemanticClass
 
-#: Albedo (RGB, 0..1) per class.
+#: Albedo (RGB, 0..1) per class (actors without their own colours take their class's).
 ALBEDO = {
     SemanticClass.TERRAIN: (0.46, 0.38, 0.25),
     SemanticClass.TRUNK: (0.33, 0.22, 0.13),
@@ -54,8 +55,10 @@ class Rendering:
 class Camera:
     """Intrinsics, pixel rays and rendering."""
 
-    def __init__(self, spec: CameraSpec, T_base_camera: np.ndarray):
+    def __init__(self, spec: CameraSpec, T_base_camera: np.ndarray, actor_colours: np.ndarray | None = None):
+        """``actor_colours`` (M, P, 3) albedo per actor and part (None: the class colour)."""
         self.spec = spec
+        self.actor_colours = actor_colours
         self.T_base_camera = T_base_camera
         K = np.array([[spec.fx, 0.0, spec.cx], [0.0, spec.fy, spec.cy], [0.0, 0.0, 1.0]])
         self.info = CameraInfo(width=spec.width, height=spec.height, K=K, D=np.zeros(5), frame_id="camera")
@@ -88,6 +91,7 @@ class Camera:
         semantic[pix] = actors.semantic[moving.index[front]]
         normal[pix] = moving.normal[front]
         texture[pix] = 1.0
+        part = moving.part[front]
 
         # Lambert with the face turned towards the camera, ambient, haze towards the sky. Colours
         # are channel-major (3, N): the same arithmetic as (N, 3), in long contiguous loops.
@@ -95,6 +99,8 @@ class Camera:
         lit = np.where(np.einsum("ij,ij->i", normal, dirs) > 0, -towards_sun, towards_sun)
         light = _AMBIENT + (1 - _AMBIENT) * np.clip(lit, 0.0, None)
         surface = np.take(_ALBEDO_LUT_T, semantic, axis=1)
+        if self.actor_colours is not None and len(pix):
+            surface[:, pix] = self.actor_colours[seen[pix], part].T
         surface *= texture * light
         up = np.clip(dirs[:, 2], 0.0, 1.0)
         sky = _SKY_HORIZON[:, None] + up * (_SKY_ZENITH - _SKY_HORIZON)[:, None]

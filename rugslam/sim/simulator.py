@@ -13,6 +13,7 @@ import numpy as np
 
 from rugslam.errors import ConfigError
 from rugslam.sim.actors import Actor, Actors
+from rugslam.sim.appearance import actor_colours
 from rugslam.sim.camera import Camera
 from rugslam.sim.lidar import Lidar
 from rugslam.sim.paths import Route, random_profile, random_route
@@ -24,7 +25,8 @@ from rugslam.sim.world import World
 from rugslam.types import NS_PER_S, SemanticClass
 
 #: Random stream of each part (index into the seed's spawned sequences).
-STREAMS = ("terrain", "routes", "vegetation", "robot", "lidar", "imu")
+#: New parts go at the end, so the existing parts keep their streams.
+STREAMS = ("terrain", "routes", "vegetation", "robot", "lidar", "imu", "appearance")
 
 
 def stream(seed: int, name: str, *extra: int) -> np.random.Generator:
@@ -80,6 +82,7 @@ def build(scenario: Scenario, duration_s: float | None = None) -> Simulation:
     world = World(terrain, scenario.vegetation, stream(seed, "vegetation"), keep_out)
     robot = follow(actors.actors[0], terrain, scenario.robot, duration, stream(seed, "robot"))
     rig = Rig.from_spec(scenario.sensors)
+    colours = actor_colours(actors.actors, stream(seed, "appearance"))  # the camera's alone
     return Simulation(
         scenario=scenario,
         terrain=terrain,
@@ -88,7 +91,7 @@ def build(scenario: Scenario, duration_s: float | None = None) -> Simulation:
         world=world,
         rig=rig,
         lidar=Lidar(scenario.sensors.lidar, rig.T_base_lidar),
-        camera=Camera(scenario.sensors.camera, rig.T_base_camera),
+        camera=Camera(scenario.sensors.camera, rig.T_base_camera, colours),
         duration_s=duration,
     )
 
