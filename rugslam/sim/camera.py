@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rugslam.sim.actors import Actors
+from rugslam.sim.groundtruth import box_corners
 from rugslam.sim.robot import RobotTrajectory
 from rugslam.sim.scenario import CameraSpec
 from rugslam.sim.world import World
@@ -140,6 +141,21 @@ class Camera:
             )
             mask[v0:v1, u0:u1] = True
         return np.flatnonzero(mask)
+
+    def visible_boxes(
+        self, rendering: Rendering, actors: Actors, centres: np.ndarray, yaws: np.ndarray
+    ) -> list[np.ndarray | None]:
+        """Each actor's image box (:meth:`box2d`) in ``rendering``, None where it shows fewer than
+        ``min_visible_pixels`` pixels; ``centres`` (M, 3) and ``yaws`` (M,) at the image's time."""
+        pixels = np.bincount(rendering.actor.ravel() + 1, minlength=len(actors) + 1)[1:]
+        out: list[np.ndarray | None] = []
+        for m, actor in enumerate(actors.actors):
+            box = None
+            if int(pixels[m]) >= self.spec.min_visible_pixels:
+                corners = box_corners(centres[m], actor.size, yaws[m])
+                box = self.box2d(corners, rendering.T_map_camera, rendering.actor == m)
+            out.append(box)
+        return out
 
     def project(self, points_camera: np.ndarray) -> np.ndarray:
         """Pixel coordinates (N, 2) of points (N, 3) in the optical frame (z > 0)."""

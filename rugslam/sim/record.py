@@ -253,17 +253,13 @@ def _object_rows(
 ) -> list[str]:
     """objects.csv lines of every actor at sweep k's stamp."""
     hits = np.bincount(scan.actor + 1, minlength=len(sim.actors) + 1)[1:]
+    boxes = [None] * len(sim.actors)
     if rendering is not None:
-        pixels = np.bincount(rendering.actor.ravel() + 1, minlength=len(sim.actors) + 1)[1:]
+        boxes = sim.camera.visible_boxes(rendering, sim.actors, centres, yaws)
     rows = []
     for m, actor in enumerate(sim.actors.actors):
-        visible, box2d = False, None
-        if rendering is not None:
-            visible = int(pixels[m]) >= sim.scenario.sensors.camera.min_visible_pixels
-            if visible:
-                corners = groundtruth.box_corners(centres[m], actor.size, yaws[m])
-                box2d = sim.camera.box2d(corners, rendering.T_map_camera, rendering.actor == m)
-            visible = box2d is not None
+        box2d = boxes[m]
+        visible = box2d is not None
         row = groundtruth.ObjectRow(
             stamp,
             k,
