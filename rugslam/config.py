@@ -554,12 +554,22 @@ class DetectionConfig(Section):
 class CameraDetectionConfig(Section):
     """Camera object detection (rugslam.objects.detection.camera): image boxes for the fusion tracker.
 
-    ``detector`` picks a user's YOLO-style ONNX model, run through OpenCV's dnn module, or none
-    (lidar-only tracking, the default: no detector trained on the simulator ships yet).
+    ``detector`` picks rugslam's own CenterNet-style network trained on the simulator (shipped),
+    a user's YOLO-style ONNX model run through OpenCV's dnn module, or none (lidar-only tracking,
+    the default).
     """
 
-    detector: Literal["onnx", "none"] = Field(
-        "none", description="image detector: a YOLO-style ONNX model (onnx_model), or none (lidar-only)"
+    detector: Literal["shipped", "onnx", "none"] = Field(
+        "none",
+        description="image detector: shipped (rugslam's, trained on the simulator), a YOLO-style ONNX "
+        "model (onnx_model), or none (lidar-only)",
+    )
+    shipped_weights: str | None = Field(
+        None, description="weights file of the shipped detector (detector: shipped; default: the package's)"
+    )
+    shipped_threads: int = Field(
+        1, ge=1, description="torch threads of the shipped detector's forward pass (count; on a busy "
+        "2-core machine a second thread costs more CPU than it saves)",
     )
     onnx_model: str | None = Field(None, description="path of the ONNX model file (detector: onnx)")
     onnx_format: Literal["yolov5", "yolov8"] = Field(

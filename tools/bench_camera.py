@@ -14,6 +14,15 @@ separately, the network's forward pass alone (letterbox + decode + NMS = the dif
 
     python tools/bench_camera.py --bag out/sim/demo/bag --frames 30
     python tools/bench_camera.py --bag BAG --model yolov8n.onnx --format yolov8 --input 640
+
+With ``--sims`` it scores the shipped detector (``camera.detector: shipped``) on simulated
+recordings (each ``SIM/bag`` + ``SIM/ground_truth``, from ``rugslam sim``): every image against
+objects.csv's 2D boxes of the actors it shows, AP at 2D IoU 0.5 per class (all visible actors;
+and with boxes under ``--min-height`` px as don't-care, KITTI's "moderate" height), recall and
+false positives per image at ``camera.min_score``, and CPU ms per image of the whole ``detect``
+call (torch threads: ``camera.shipped_threads``):
+
+    python tools/bench_camera.py --sims out/test/sim00 out/test/sim01 out/test/sim02
 """
 
 from __future__ import annotations
@@ -34,7 +43,12 @@ from rugslam.io.images import image_from_msg
 from rugslam.objects.detection.camera import camera_stage, make_image_detector
 from rugslam.objects.detection.camera.detections import to_rgb
 from rugslam.objects.detection.camera.onnx import letterbox
+from rugslam.objects.detection.camera.scoring import ImageScore
+from rugslam.objects.detection.sim_truth import read_objects
 from rugslam.objects.tracking.projection import projected_box2d
+from rugslam.types import SemanticClass
+
+CLASSES = {"person": int(SemanticClass.PERSON), "trolley": int(SemanticClass.TROLLEY)}
 
 
 def yolo_sized_model(path: Path, size: int, classes: int = 80) -> tuple[Path, int, float]:
@@ -88,15 +102,78 @@ def yolo_sized_model(path: Path, size: int, classes: int = 80) -> tuple[Path, in
     return path, sum(p.numel() for p in stand.parameters()), sum(macs) / 1e9
 
 
+def score_sims(sims: list[Path], cfg: CameraDetectionConfig, min_height_px: float) -> dict:
+    """AP / recall / false positives per class and CPU ms per image of the configured detector
+    on each recording's images, and over all of them."""
+    detector = make_image_detector(cfg)
+    result: dict = {"detector": cfg.detector, "min_score": cfg.min_score, "scenarios": {}}
+    total = {(c, h): ImageScore(0.5) for c in CLASSES for h in ("all", "moderate")}
+    all_ms: list[float] = []
+    for sim in sims:
+        truth = read_objects(sim / "ground_truth" / "objects.csv")
+        seen = truth.select(truth.visible)
+        per = {(c, h): ImageScore(0.5) for c in CLASSES for h in ("all", "moderate")}
+        ms = []
+        with open_bag(sim / "bag") as bag:
+            topics = find_topics(bag)
+            for _, _, msg in bag.messages([topics.camera]):
+                image = image_from_msg(msg)
+                rgb = to_rgb(image)
+                t0 = time.process_time()
+                dets = detector.detect(rgb)
+                ms.append(1e3 * (time.process_time() - t0))
+                here = seen.select(seen.stamp_ns == image.stamp_ns)
+                for name, cid in CLASSES.items():
+                    gt = here.box2d[here.classes == cid]
+                    keep = dets.classes == cid
+                    tall = (gt[:, 3] - gt[:, 1]) >= min_height_px
+                    for h, must in (("all", np.ones(len(gt), bool)), ("moderate", tall)):
+                        for acc in (per[(name, h)], total[(name, h)]):
+                            acc.add(dets.boxes[keep], dets.scores[keep], gt, must)
+        all_ms += ms
+        result["scenarios"][sim.name] = _summary(per, cfg.min_score, ms)
+    result["all"] = _summary(total, cfg.min_score, all_ms)
+    return result
+
+
+def _summary(scores: dict, min_score: float, ms: list[float]) -> dict:
+    out: dict = {"images": len(ms), "cpu_ms_mean": round(float(np.mean(ms)), 2),
+                 "cpu_ms_p95": round(float(np.percentile(ms, 95)), 2)}  # fmt: skip
+    for (name, h), acc in scores.items():
+        out[f"{name}_{h}"] = {
+            "ap50": round(acc.ap(), 4),
+            "recall": round(acc.recall(min_score), 4),
+            "fp_per_image": round(acc.false_positives_per_image(min_score), 4),
+            "positives": acc.positives,
+        }
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--bag", required=True, help="a bag with camera + camera_info (rugslam sim)")
+    ap.add_argument("--sims", nargs="+", type=Path, help="score the shipped detector on these recordings")
+    ap.add_argument("--weights", help="shipped detector weights (default: the package's)")
+    ap.add_argument("--min-score", type=float, default=None, help="camera.min_score (default: config's)")
+    ap.add_argument("--min-height", type=float, default=25.0, help="px, least height of a must-find box")
+    ap.add_argument("--bag", help="a bag with camera + camera_info (rugslam sim): ONNX timing")
     ap.add_argument("--model", help="YOLO-style ONNX model (default: the YOLOv5n-sized stand-in)")
     ap.add_argument("--format", choices=["yolov5", "yolov8"], default="yolov5")
     ap.add_argument("--input", type=int, default=640, help="px, square network input")
     ap.add_argument("--frames", type=int, default=30, help="images to time")
     ap.add_argument("--json", help="write the numbers here too")
     args = ap.parse_args()
+    if args.sims:
+        base = CameraDetectionConfig(detector="shipped", shipped_weights=args.weights)
+        if args.min_score is not None:
+            base = base.model_copy(update={"min_score": args.min_score})
+        result = score_sims(args.sims, base, args.min_height)
+        _print_table(result)
+        print(json.dumps(result, indent=1))
+        if args.json:
+            Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+        return
+    if not args.bag:
+        raise SystemExit("give --bag (ONNX timing) or --sims (the shipped detector's accuracy)")
 
     with tempfile.TemporaryDirectory() as tmp:
         size: dict[str, float] = {}
@@ -158,6 +235,18 @@ def main() -> None:
     print(json.dumps(result, indent=1))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1) + "\n")
+
+
+def _print_table(result: dict) -> None:
+    print(f"| scenario | class | AP50 all visible | AP50 >= 25 px | recall (score >= {result['min_score']}) "
+          "| FP / image | CPU ms / image |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
+    rows = {**result["scenarios"], "all": result["all"]}
+    for name, r in rows.items():
+        for c in CLASSES:
+            a, m = r[f"{c}_all"], r[f"{c}_moderate"]
+            print(f"| {name} | {c} | {a['ap50']:.3f} ({a['positives']}) | {m['ap50']:.3f} ({m['positives']}) "
+                  f"| {a['recall']:.3f} | {a['fp_per_image']:.3f} | {r['cpu_ms_mean']:.1f} |")  # fmt: skip
 
 
 if __name__ == "__main__":

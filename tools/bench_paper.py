@@ -14,7 +14,10 @@ sensor detector) on sim00..sim02, each stage beside its baseline on the same dat
 
     python tools/bench_paper.py [--duration 30] [--scenarios sim00 sim01 sim02] [--work out/paper]
 
-(`make bench BENCH=paper`). Runs are kept in ``--work`` and reused when complete.
+(`make bench BENCH=paper`). Runs are kept in ``--work`` and reused when complete. ``--config
+YAML`` runs another configuration (its runs are named with ``--tag``, so the simulated bags are
+shared: ``--camera-detector shipped --tag _cam`` beside the default); ``--tracking-only`` prints Table I
+and the timing alone (no prediction baselines, no map baselines).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rugslam.config import Config
+from rugslam.config import Config, load_config
 from rugslam.eval.map_quality import evaluate_map
 from rugslam.eval.run import aligned_reports, evaluate_run, matched_sweeps, score_predictions, truth_on
 from rugslam.eval.tracking_sim import score
@@ -137,10 +140,12 @@ def baseline_futures(run: Results, futures: FutureTable, method: str, cfg: Confi
     return FutureTable(futures.stamps_ns, futures.track_ids, futures.offsets_ns, positions)
 
 
-def scenario(name: str, work: Path, duration_s: float | None, cfg: Config) -> dict:
+def scenario(
+    name: str, work: Path, duration_s: float | None, cfg: Config, tag: str = "", tracking_only: bool = False
+) -> dict:
     sim = simulate(name, work, duration_s)
-    out = sim.parent / f"{sim.name}_map"
-    cache = sim.parent / f"{sim.name}_detections.npz"
+    out = sim.parent / f"{sim.name}_map{tag}"
+    cache = sim.parent / f"{sim.name}_detections{tag}.npz"
     if not (out / "summary.json").is_file() or not cache.is_file():
         detections: list[FrameDetections] = []
         run_map(sim / "bag", out, cfg, on_step=lambda r: detections.append(r.detections))
@@ -158,6 +163,9 @@ def scenario(name: str, work: Path, duration_s: float | None, cfg: Config) -> di
         truth_run, aligned_reports(ab3dmot_reports(_load(cache), list(run.trajectory.poses), cfg), a)
     ).paper
     row["tracking"] = {"rugslam": ours, "ab3dmot": ab3}
+    row["stage_ms"] = json.loads((out / "summary.json").read_text())["stage_ms"]
+    if tracking_only:
+        return row
     reports_truth = aligned_reports(run.tracks, a)
     futures = run.future_table()
     pred = {"rugslam": scores.prediction}
@@ -174,7 +182,6 @@ def scenario(name: str, work: Path, duration_s: float | None, cfg: Config) -> di
         run_offline(method, sim, dst, 0.2, len(run.trajectory))
         maps[f"{method} (true poses)"] = evaluate_map(sim, dst, 0.2)
     row["map"] = maps
-    row["stage_ms"] = json.loads((out / "summary.json").read_text())["stage_ms"]
     return row
 
 
@@ -190,9 +197,19 @@ def main() -> int:
     ap.add_argument("--scenarios", nargs="+", default=["sim00", "sim01", "sim02"])
     ap.add_argument("--duration", type=float, default=30.0, help="s simulated per scenario (0: full length)")
     ap.add_argument("--work", type=Path, default=Path("out/paper"))
+    ap.add_argument("--config", type=Path, help="configuration YAML of the runs (default: the defaults)")
+    ap.add_argument("--camera-detector", choices=["none", "shipped", "onnx"], help="override camera.detector")
+    ap.add_argument("--tag", default="", help="suffix of this configuration's run folders")
+    ap.add_argument("--tracking-only", action="store_true", help="Table I and the timing only")
     args = ap.parse_args()
-    cfg = Config()
-    rows = {n: scenario(n, args.work, args.duration or None, cfg) for n in args.scenarios}
+    cfg = load_config(args.config) if args.config else Config()
+    if args.camera_detector:
+        camera = cfg.camera.model_copy(update={"detector": args.camera_detector})
+        cfg = cfg.model_copy(update={"camera": camera})
+    rows = {
+        n: scenario(n, args.work, args.duration or None, cfg, args.tag, args.tracking_only)
+        for n in args.scenarios
+    }
 
     print("\nTable I, tracking (paper's MOTA / MOTP (m) / OCA at 0.5 m, %):")
     print("| scenario | sweeps | ATE (m) | rugslam | AB3DMOT, same detections | paper's rugslam MOTA |")
@@ -206,20 +223,21 @@ def main() -> int:
             f"| {n} | {r['sweeps']} | {r['ate_m']:.3f} | {cells[0]} | {cells[1]} | {PAPER_MOTA.get(n, '-')} |"
         )
 
-    print("\nTable II, prediction (ADE / FDE at the horizon's end, m, x-y):")
-    print("| scenario | rugslam (futures.csv) | Kalman filter | LSF | constant velocity | scored |")
-    print("|---|---|---|---|---|---|")
-    for n, r in rows.items():
-        p = r["prediction"]
-        cells = ["{:.3f} / {:.3f}".format(*_last(p[m])) for m in ("rugslam", "kf", "lsf", "cv")]
-        print(f"| {n} | {' | '.join(cells)} | {p['rugslam'].scored} |")
+    if not args.tracking_only:
+        print("\nTable II, prediction (ADE / FDE at the horizon's end, m, x-y):")
+        print("| scenario | rugslam (futures.csv) | Kalman filter | LSF | constant velocity | scored |")
+        print("|---|---|---|---|---|---|")
+        for n, r in rows.items():
+            p = r["prediction"]
+            cells = ["{:.3f} / {:.3f}".format(*_last(p[m])) for m in ("rugslam", "kf", "lsf", "cv")]
+            print(f"| {n} | {' | '.join(cells)} | {p['rugslam'].scored} |")
 
-    print(f"\nTable III, the clean map (PR / RR %, F1; the paper's rugslam F1: {PAPER_F1}):")
-    print("| scenario | method | PR | RR | F1 |")
-    print("|---|---|---|---|---|")
-    for n, r in rows.items():
-        for method, q in r["map"].items():
-            print(f"| {n} | {method} | {100 * q.pr:.2f} | {100 * q.rr:.2f} | {q.f1:.4f} |")
+        print(f"\nTable III, the clean map (PR / RR %, F1; the paper's rugslam F1: {PAPER_F1}):")
+        print("| scenario | method | PR | RR | F1 |")
+        print("|---|---|---|---|---|")
+        for n, r in rows.items():
+            for method, q in r["map"].items():
+                print(f"| {n} | {method} | {100 * q.pr:.2f} | {100 * q.rr:.2f} | {q.f1:.4f} |")
 
     print(f"\nTiming, mean ms per sweep (the paper: {PAPER_MS:.0f} ms per frame on a desktop GPU):")
     stages = list(next(iter(rows.values()))["stage_ms"])

@@ -444,8 +444,12 @@ detection:
   other_min_points: 10
 # camera object detection: image boxes for fusion
 camera:
-  # image detector: a YOLO-style ONNX model (onnx_model), or none (lidar-only)
+  # image detector: shipped (rugslam's, trained on the simulator), a YOLO-style ONNX model (onnx_model), or none (lidar-only)
   detector: none
+  # weights file of the shipped detector (detector: shipped; default: the package's)
+  shipped_weights: null
+  # torch threads of the shipped detector's forward pass (count; on a busy 2-core machine a second thread costs more CPU than it saves)
+  shipped_threads: 1
   # path of the ONNX model file (detector: onnx)
   onnx_model: null
   # ONNX output layout: yolov5 (1, N, 5 + C) with objectness, yolov8 (1, 4 + C, N) without

@@ -1,6 +1,7 @@
 """Camera object detection: image boxes (px) for the fusion tracker and ``detections_image.csv``.
 
 - :mod:`.detections`: the record every detector returns, RGB decoding, NMS, the CSV;
+- :mod:`.centernet`, :mod:`.shipped`: rugslam's own detector, trained on the simulator;
 - :mod:`.onnx`: a user's YOLO-style ONNX model through OpenCV's dnn module;
 - :mod:`.stage`: what a run calls per sweep, and the lidar -> pixel projector of the tracker.
 """

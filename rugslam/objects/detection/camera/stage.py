@@ -41,6 +41,10 @@ def make_image_detector(cfg: CameraDetectionConfig) -> ImageDetector | None:
     """The configured image detector (None for ``detector: none``); ModelError when it cannot load."""
     if cfg.detector == "none":
         return None
+    if cfg.detector == "shipped":
+        from rugslam.objects.detection.camera.shipped import ShippedDetector
+
+        return ShippedDetector(cfg)
     from rugslam.objects.detection.camera.onnx import OnnxDetector
 
     return OnnxDetector(cfg)

@@ -1,0 +1,258 @@
+"""Train rugslam's camera detector (the CenterNet-style network of
+rugslam.objects.detection.camera.centernet) on the simulator's TRAINING scenarios, on the CPU.
+
+Data: each training scenario (sim03..sim07, never the test ones sim00..sim02) is built whole
+(its 120 s) and its camera rendered every ``--every-s`` seconds of simulated time, each image
+with the actors' exact 2D boxes as objects.csv has them (``Camera.visible_boxes``: the box of
+the 3D box's corners, for every actor that shows at least ``min_visible_pixels`` pixels).
+Image k is rendered with appearance variant k mod ``--variants``: variant 0 is the scenario's
+own actor colours, the others redraw them from further random streams of the same seed, so the
+few actors of each scenario are seen in many clothes. Renders are 640 x 480, halved by area
+averaging to the network's 320 x 240 (what the detector does to a 640 x 480 camera) and cached
+in ``--work``.
+
+Training: the focal loss on Gaussian heatmaps (Objects as Points, eq. 1; elliptical Gaussians of
+std 0.54 / 6 of the box's width and height, in cells, at least ``MIN_SIGMA``), L1 on the log
+box size and on the centre offset at each object's centre cell; Adam with a cosine learning
+rate over ``--steps`` batches; augmented by horizontal flips, zoom-in crops, per-channel gains
+and channel permutations (so that colour alone does not tell an actor). It stops early at
+``--max-minutes`` of this process's CPU time (every torch thread counts).
+
+    python tools/train_camera_detector.py [--work out/camera_train] [--steps 2000] [--max-minutes 35]
+
+writes rugslam/objects/detection/weights/camera_centernet.pt and .json (``-o`` elsewhere).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rugslam.objects.detection.camera.centernet import NECK, STRIDE, WIDTHS, build_network
+from rugslam.objects.detection.camera.shipped import CLASS_NAMES, DEFAULT_WEIGHTS, save_weights
+from rugslam.sim.appearance import actor_colours
+from rugslam.sim.camera import Camera
+from rugslam.sim.scenario import load_scenario
+from rugslam.sim.simulator import build, stream
+from rugslam.types import SemanticClass
+
+TRAINING = ("sim03", "sim04", "sim05", "sim06", "sim07")
+INPUT_W, INPUT_H = 320, 240
+#: cells, least std of a heatmap Gaussian (a far pedestrian is 1-2 cells wide)
+MIN_SIGMA = 0.6
+CLASS_INDEX = {int(SemanticClass.PERSON): 0, int(SemanticClass.TROLLEY): 1}
+
+
+def render_scenario(name: str, every_s: float, variants: int) -> tuple[np.ndarray, np.ndarray]:
+    """Images (N, 240, 320, 3) uint8 of one scenario and its boxes (K, 6): image, class index,
+    u_min, v_min, u_max, v_max in network px."""
+    sim = build(load_scenario(name))
+    seed = sim.scenario.seed
+    cameras = [sim.camera] + [
+        Camera(sim.scenario.sensors.camera, sim.rig.T_base_camera,
+               actor_colours(sim.actors.actors, stream(seed, "appearance", v)))
+        for v in range(1, variants)
+    ]  # fmt: skip
+    times = np.arange(every_s, sim.duration_s - 1e-6, every_s)
+    centres, yaws = sim.actors.boxes(times)
+    images, rows = [], []
+    for k, t in enumerate(times):
+        camera = cameras[k % len(cameras)]
+        rendering = camera.render(sim.world, sim.actors, sim.robot, float(t), 0)
+        rgb = rendering.image.data
+        scale = INPUT_W / rgb.shape[1]
+        images.append(cv2.resize(rgb, (INPUT_W, INPUT_H), interpolation=cv2.INTER_AREA))
+        for m, box in enumerate(camera.visible_boxes(rendering, sim.actors, centres[k], yaws[k])):
+            if box is not None:
+                # pixel centres at integers at both sizes: u' = (u + 0.5) * scale - 0.5
+                u = (np.asarray(box) + 0.5) * scale - 0.5
+                rows.append([k, CLASS_INDEX[int(sim.actors.semantic[m])], *u])
+    return np.stack(images), np.array(rows, np.float32).reshape(-1, 6)
+
+
+def dataset(work: Path, every_s: float, variants: int) -> tuple[np.ndarray, np.ndarray]:
+    """All training scenarios' images and boxes (box column 0 indexes the joined images), cached."""
+    images, boxes, offset = [], [], 0
+    for name in TRAINING:
+        cache = work / f"{name}_every{every_s:g}_v{variants}.npz"
+        if not cache.is_file():
+            t0 = time.process_time()
+            im, bx = render_scenario(name, every_s, variants)
+            np.savez_compressed(cache, images=im, boxes=bx)
+            cpu = time.process_time() - t0
+            print(f"{name}: {len(im)} images, {len(bx)} boxes rendered in {cpu:.0f} CPU s", flush=True)
+        data = np.load(cache)
+        bx = data["boxes"].copy()
+        bx[:, 0] += offset
+        images.append(data["images"])
+        boxes.append(bx)
+        offset += len(data["images"])
+    return np.concatenate(images), np.concatenate(boxes)
+
+
+def augment(rgb: np.ndarray, boxes: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A randomly flipped, zoomed and recoloured copy of one image and its boxes (K, 5) cls + px."""
+    h, w = rgb.shape[:2]
+    boxes = boxes.copy()
+    if rng.random() < 0.5:  # zoom in: a crop of 60-100 % of the image, scaled back up
+        s = rng.uniform(0.6, 1.0)
+        cw, ch = w * s, h * s
+        x0, y0 = rng.uniform(0, w - cw), rng.uniform(0, h - ch)
+        M = np.array([[1 / s, 0, -x0 / s], [0, 1 / s, -y0 / s]])
+        rgb = cv2.warpAffine(rgb, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        boxes[:, [1, 3]] = (boxes[:, [1, 3]] - x0) / s
+        boxes[:, [2, 4]] = (boxes[:, [2, 4]] - y0) / s
+        cx, cy = (boxes[:, 1] + boxes[:, 3]) / 2, (boxes[:, 2] + boxes[:, 4]) / 2
+        boxes = boxes[(cx >= 0) & (cx <= w - 1) & (cy >= 0) & (cy <= h - 1)]
+        boxes[:, [1, 3]] = np.clip(boxes[:, [1, 3]], 0, w - 1)
+        boxes[:, [2, 4]] = np.clip(boxes[:, [2, 4]], 0, h - 1)
+    if rng.random() < 0.5:
+        rgb = rgb[:, ::-1]
+        boxes[:, [1, 3]] = (w - 1) - boxes[:, [3, 1]]
+    x = rgb.astype(np.float32) / 255.0
+    if rng.random() < 0.3:
+        x = x[:, :, rng.permutation(3)]
+    x = x * rng.uniform(0.75, 1.25, 3) * rng.uniform(0.7, 1.2)
+    return np.clip(x, 0, 1).astype(np.float32).transpose(2, 0, 1), boxes
+
+
+def targets(boxes: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Heatmaps (C, h, w), size and offset targets (2, h, w) and the centre-cell mask (h, w) of
+    one image's boxes (K, 5) in input px, at the output stride."""
+    heat = np.zeros((len(CLASS_NAMES), h, w), np.float32)
+    size = np.zeros((2, h, w), np.float32)
+    offset = np.zeros((2, h, w), np.float32)
+    mask = np.zeros((h, w), np.float32)
+    ys, xs = np.arange(h)[:, None], np.arange(w)[None, :]
+    for c, u0, v0, u1, v1 in boxes:
+        bw, bh = max(u1 - u0, 1.0) / STRIDE, max(v1 - v0, 1.0) / STRIDE
+        cx, cy = (u0 + u1) / 2 / STRIDE, (v0 + v1) / 2 / STRIDE
+        ix, iy = min(int(cx), w - 1), min(int(cy), h - 1)
+        sx, sy = max(0.54 * bw / 6, MIN_SIGMA), max(0.54 * bh / 6, MIN_SIGMA)
+        g = np.exp(-((xs - ix) ** 2) / (2 * sx**2) - ((ys - iy) ** 2) / (2 * sy**2))
+        heat[int(c)] = np.maximum(heat[int(c)], g)
+        size[:, iy, ix] = np.log(bw), np.log(bh)
+        offset[:, iy, ix] = cx - ix, cy - iy
+        mask[iy, ix] = 1.0
+    return heat, size, offset, mask
+
+
+def focal_loss(logits, gt):
+    """Objects as Points eq. 1 (alpha 2, beta 4), normalised by the number of objects."""
+    import torch
+    from torch.nn import functional as F
+
+    p = torch.sigmoid(logits).clamp(1e-4, 1 - 1e-4)
+    pos = gt.eq(1).float()
+    pos_loss = -F.logsigmoid(logits) * (1 - p) ** 2 * pos
+    neg_loss = -F.logsigmoid(-logits) * p**2 * (1 - gt) ** 4 * (1 - pos)
+    return (pos_loss.sum() + neg_loss.sum()) / pos.sum().clamp(min=1.0)
+
+
+def train(images: np.ndarray, boxes: np.ndarray, steps: int, batch: int, lr: float, seed: int,
+          max_minutes: float) -> tuple[object, dict]:  # fmt: skip
+    import torch
+
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    net = build_network(len(CLASS_NAMES))
+    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=1e-5)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.05)
+    per_image = [boxes[boxes[:, 0] == k, 1:] for k in range(len(images))]
+    h, w = -(-INPUT_H // STRIDE), -(-INPUT_W // STRIDE)
+    t0 = time.process_time()
+    done, recent = 0, []
+    net.train()
+    for step in range(steps):
+        if time.process_time() - t0 > 60 * max_minutes:
+            print(f"stopped at the budget: {max_minutes} CPU min, step {step} of {steps}", flush=True)
+            break
+        pick = rng.integers(0, len(images), batch)
+        xs, hs, ss, os_, ms = [], [], [], [], []
+        for k in pick:
+            x, b = augment(images[k], per_image[k], rng)
+            heat, size, offset, mask = targets(b, h, w)
+            xs.append(x), hs.append(heat), ss.append(size), os_.append(offset), ms.append(mask)
+        x = torch.from_numpy(np.ascontiguousarray(np.stack(xs)))
+        heat, size, offset, mask = (torch.from_numpy(np.stack(a)) for a in (hs, ss, os_, ms))
+        out = net(x)
+        n = mask.sum().clamp(min=1.0)
+        l_heat = focal_loss(out["heat"], heat)
+        l_size = (torch.abs(out["size"] - size) * mask[:, None]).sum() / n
+        l_off = (torch.abs(out["offset"] - offset) * mask[:, None]).sum() / n
+        loss = l_heat + l_size + l_off
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        done = step + 1
+        recent.append([loss.item(), l_heat.item(), l_size.item(), l_off.item()])
+        if done % 100 == 0:
+            m = np.mean(recent[-100:], axis=0)
+            print(f"step {done}: loss {m[0]:.3f} (heat {m[1]:.3f}, size {m[2]:.3f}, offset {m[3]:.3f}), "
+                  f"{(time.process_time() - t0) / 60:.1f} CPU min", flush=True)  # fmt: skip
+    info = {
+        "steps": done,
+        "batch": batch,
+        "lr": lr,
+        "seed": seed,
+        "cpu_minutes": round((time.process_time() - t0) / 60, 2),
+        "final_loss": float(np.mean(recent[-100:], axis=0)[0]) if recent else None,
+    }
+    return net.eval(), info
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    ap.add_argument("--work", type=Path, default=Path("out/camera_train"), help="render cache")
+    ap.add_argument("-o", "--output", type=Path, default=DEFAULT_WEIGHTS)
+    ap.add_argument("--every-s", type=float, default=0.4, help="s of simulated time between images")
+    ap.add_argument("--variants", type=int, default=4, help="actor appearance variants per scenario")
+    ap.add_argument("--steps", type=int, default=2000, help="batches")
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--lr", type=float, default=2e-3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (a second mostly spins when busy)")
+    ap.add_argument("--max-minutes", type=float, default=35.0, help="CPU minutes of training at most")
+    args = ap.parse_args()
+    import torch
+
+    torch.set_num_threads(args.threads)
+    args.work.mkdir(parents=True, exist_ok=True)
+    t0 = time.process_time()
+    images, boxes = dataset(args.work, args.every_s, args.variants)
+    render_min = (time.process_time() - t0) / 60
+    counts = {c: int((boxes[:, 1] == k).sum()) for k, c in enumerate(CLASS_NAMES)}
+    print(f"{len(images)} images, boxes {counts}", flush=True)
+    net, info = train(images, boxes, args.steps, args.batch, args.lr, args.seed, args.max_minutes)
+    meta = {
+        "class_names": list(CLASS_NAMES),
+        "widths": list(WIDTHS),
+        "neck": NECK,
+        "stride": STRIDE,
+        "input_width_px": INPUT_W,
+        "input_height_px": INPUT_H,
+        "trained_on": list(TRAINING),
+        "images": len(images),
+        "boxes": counts,
+        "every_s": args.every_s,
+        "variants": args.variants,
+        "threads": args.threads,
+        **info,
+    }
+    save_weights(net, meta, args.output)
+    print(json.dumps(meta, indent=1))
+    print(f"weights written to {args.output} ({args.output.stat().st_size / 1e6:.2f} MB); "
+          f"rendering {render_min:.1f} CPU min (skipped when cached)")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
