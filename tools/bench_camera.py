@@ -102,11 +102,16 @@ def yolo_sized_model(path: Path, size: int, classes: int = 80) -> tuple[Path, in
     return path, sum(p.numel() for p in stand.parameters()), sum(macs) / 1e9
 
 
-def score_sims(sims: list[Path], cfg: CameraDetectionConfig, min_height_px: float) -> dict:
+def score_sims(
+    sims: list[Path], cfg: CameraDetectionConfig, min_height_px: float, curve_score: float
+) -> dict:
     """AP / recall / false positives per class and CPU ms per image of the configured detector
-    on each recording's images, and over all of them."""
-    detector = make_image_detector(cfg)
-    result: dict = {"detector": cfg.detector, "min_score": cfg.min_score, "scenarios": {}}
+    on each recording's images, and over all of them. The detector runs down to ``curve_score``
+    so that AP sees the whole precision-recall curve; recall and false positives are counted at
+    ``cfg.min_score``, what a run reports."""
+    detector = make_image_detector(cfg.model_copy(update={"min_score": min(curve_score, cfg.min_score)}))
+    result: dict = {"detector": cfg.detector, "min_score": cfg.min_score, "curve_score": curve_score,
+                    "scenarios": {}}  # fmt: skip
     total = {(c, h): ImageScore(0.5) for c in CLASSES for h in ("all", "moderate")}
     all_ms: list[float] = []
     for sim in sims:
@@ -155,6 +160,7 @@ def main() -> None:
     ap.add_argument("--weights", help="shipped detector weights (default: the package's)")
     ap.add_argument("--min-score", type=float, default=None, help="camera.min_score (default: config's)")
     ap.add_argument("--min-height", type=float, default=25.0, help="px, least height of a must-find box")
+    ap.add_argument("--curve-score", type=float, default=0.05, help="least score kept for the AP curve")
     ap.add_argument("--bag", help="a bag with camera + camera_info (rugslam sim): ONNX timing")
     ap.add_argument("--model", help="YOLO-style ONNX model (default: the YOLOv5n-sized stand-in)")
     ap.add_argument("--format", choices=["yolov5", "yolov8"], default="yolov5")
@@ -166,7 +172,7 @@ def main() -> None:
         base = CameraDetectionConfig(detector="shipped", shipped_weights=args.weights)
         if args.min_score is not None:
             base = base.model_copy(update={"min_score": args.min_score})
-        result = score_sims(args.sims, base, args.min_height)
+        result = score_sims(args.sims, base, args.min_height, args.curve_score)
         _print_table(result)
         print(json.dumps(result, indent=1))
         if args.json:
@@ -238,8 +244,8 @@ def main() -> None:
 
 
 def _print_table(result: dict) -> None:
-    print(f"| scenario | class | AP50 all visible | AP50 >= 25 px | recall (score >= {result['min_score']}) "
-          "| FP / image | CPU ms / image |")  # fmt: skip
+    print(f"| scenario | class | AP50 all visible | AP50 >= 25 px tall | recall (score >= "
+          f"{result['min_score']}) | FP / image | CPU ms / image |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")
     rows = {**result["scenarios"], "all": result["all"]}
     for name, r in rows.items():

@@ -14,11 +14,12 @@ in ``--work``.
 Training: the focal loss on Gaussian heatmaps (Objects as Points, eq. 1; elliptical Gaussians of
 std 0.54 / 6 of the box's width and height, in cells, at least ``MIN_SIGMA``), L1 on the log
 box size and on the centre offset at each object's centre cell; Adam with a cosine learning
-rate over ``--steps`` batches; augmented by horizontal flips, zoom-in crops, per-channel gains
+rate over ``--steps`` batches of images drawn at random (those showing a trolley, the rare class,
+``TROLLEY_WEIGHT`` times as often); augmented by horizontal flips, zoom-in crops, per-channel gains
 and channel permutations (so that colour alone does not tell an actor). It stops early at
 ``--max-minutes`` of this process's CPU time (every torch thread counts).
 
-    python tools/train_camera_detector.py [--work out/camera_train] [--steps 2000] [--max-minutes 35]
+    python tools/train_camera_detector.py [--work out/camera_train] [--steps 800] [--max-minutes 35]
 
 writes rugslam/objects/detection/weights/camera_centernet.pt and .json (``-o`` elsewhere).
 """
@@ -46,6 +47,8 @@ TRAINING = ("sim03", "sim04", "sim05", "sim06", "sim07")
 INPUT_W, INPUT_H = 320, 240
 #: cells, least std of a heatmap Gaussian (a far pedestrian is 1-2 cells wide)
 MIN_SIGMA = 0.6
+#: How much more often an image that shows a trolley is drawn for a batch.
+TROLLEY_WEIGHT = 6.0
 CLASS_INDEX = {int(SemanticClass.PERSON): 0, int(SemanticClass.TROLLEY): 1}
 
 
@@ -165,6 +168,10 @@ def train(images: np.ndarray, boxes: np.ndarray, steps: int, batch: int, lr: flo
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=1e-5)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.05)
     per_image = [boxes[boxes[:, 0] == k, 1:] for k in range(len(images))]
+    # trolleys are rare (one per scenario, often out of view): images showing one are drawn
+    # TROLLEY_WEIGHT times as often
+    weight = np.array([TROLLEY_WEIGHT if (b[:, 0] == 1).any() else 1.0 for b in per_image])
+    weight /= weight.sum()
     h, w = -(-INPUT_H // STRIDE), -(-INPUT_W // STRIDE)
     t0 = time.process_time()
     done, recent = 0, []
@@ -173,7 +180,7 @@ def train(images: np.ndarray, boxes: np.ndarray, steps: int, batch: int, lr: flo
         if time.process_time() - t0 > 60 * max_minutes:
             print(f"stopped at the budget: {max_minutes} CPU min, step {step} of {steps}", flush=True)
             break
-        pick = rng.integers(0, len(images), batch)
+        pick = rng.choice(len(images), batch, p=weight)
         xs, hs, ss, os_, ms = [], [], [], [], []
         for k in pick:
             x, b = augment(images[k], per_image[k], rng)
@@ -215,8 +222,8 @@ def main() -> int:
     ap.add_argument("-o", "--output", type=Path, default=DEFAULT_WEIGHTS)
     ap.add_argument("--every-s", type=float, default=0.4, help="s of simulated time between images")
     ap.add_argument("--variants", type=int, default=4, help="actor appearance variants per scenario")
-    ap.add_argument("--steps", type=int, default=2000, help="batches")
-    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--steps", type=int, default=800, help="batches")
+    ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--lr", type=float, default=2e-3)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (a second mostly spins when busy)")
