@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 
 from rugslam.objects.detection.camera.centernet import NECK, STRIDE, WIDTHS, build_network
-from rugslam.objects.detection.camera.shipped import CLASS_NAMES, DEFAULT_WEIGHTS, save_weights
+from rugslam.objects.detection.camera.shipped import CLASS_NAMES, DEFAULT_WEIGHTS, load_network, save_weights
 from rugslam.sim.appearance import actor_colours
 from rugslam.sim.camera import Camera
 from rugslam.sim.scenario import load_scenario
@@ -159,12 +159,14 @@ def focal_loss(logits, gt):
 
 
 def train(images: np.ndarray, boxes: np.ndarray, steps: int, batch: int, lr: float, seed: int,
-          max_minutes: float) -> tuple[object, dict]:  # fmt: skip
+          max_minutes: float, init: Path | None = None) -> tuple[object, dict]:  # fmt: skip
     import torch
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     net = build_network(len(CLASS_NAMES))
+    if init is not None:  # go on from earlier weights (a second budget after a first)
+        net.load_state_dict(load_network(init)[0].state_dict())
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=1e-5)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.05)
     per_image = [boxes[boxes[:, 0] == k, 1:] for k in range(len(images))]
@@ -228,6 +230,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (a second mostly spins when busy)")
     ap.add_argument("--max-minutes", type=float, default=35.0, help="CPU minutes of training at most")
+    ap.add_argument("--init", type=Path, help="start from these weights (their JSON's history is kept)")
     args = ap.parse_args()
     import torch
 
@@ -238,7 +241,14 @@ def main() -> int:
     render_min = (time.process_time() - t0) / 60
     counts = {c: int((boxes[:, 1] == k).sum()) for k, c in enumerate(CLASS_NAMES)}
     print(f"{len(images)} images, boxes {counts}", flush=True)
-    net, info = train(images, boxes, args.steps, args.batch, args.lr, args.seed, args.max_minutes)
+    before = json.loads(args.init.with_suffix(".json").read_text()) if args.init else None
+    net, info = train(images, boxes, args.steps, args.batch, args.lr, args.seed, args.max_minutes, args.init)
+    if before is not None:  # the whole history: earlier rounds, then this one
+        info["earlier_rounds"] = before.get("earlier_rounds", []) + [
+            {k: before.get(k) for k in ("steps", "batch", "lr", "seed", "cpu_minutes")}
+        ]
+        earlier = sum(r["cpu_minutes"] for r in info["earlier_rounds"])
+        info["total_cpu_minutes"] = round(info["cpu_minutes"] + earlier, 2)
     meta = {
         "class_names": list(CLASS_NAMES),
         "widths": list(WIDTHS),
