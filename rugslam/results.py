@@ -27,6 +27,7 @@ from rugslam.errors import RugslamError
 from rugslam.geometry import interpolate_pose
 from rugslam.types import (
     NS_PER_S,
+    OTHER_CLASS_ID,
     Futures,
     SemanticClass,
     TrackedObject,
@@ -334,11 +335,12 @@ def _guard(path: Path, read):
 
 
 def _class_id(name: str) -> int:
-    """SemanticClass id of a tracks.csv class name; 'other' (and any name it lacks) is 0."""
+    """Class id of a tracks.csv class name: SemanticClass's, OTHER_CLASS_ID for 'other' (and for
+    any name it lacks: whatever it is, it is an object that moved)."""
     try:
         return int(SemanticClass[name.upper()])
     except KeyError:
-        return int(SemanticClass.UNLABELED)
+        return OTHER_CLASS_ID
 
 
 def read_tracks(path: str | Path, sweep_stamps_ns: np.ndarray) -> list[TrackReport]:

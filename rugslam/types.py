@@ -49,9 +49,17 @@ class SemanticClass(IntEnum):
 #: Classes of things that move (the tracker's classes).
 DYNAMIC_CLASSES = (SemanticClass.PERSON, SemanticClass.TROLLEY)
 
+#: Class id of a class-agnostic mover ("other"): an object the classifier does not know that
+#: moved (the scene's memory) or an image class mapped to "other". SemanticClass has no such
+#: member (its ids follow SemanticKITTI); 1 is unused there (SemanticKITTI's "outlier"), so it
+#: cannot be confused with a person (30) or trolley (20).
+OTHER_CLASS_ID = 1
+
 
 def class_name(class_id: int) -> str:
-    """Lower-case name of a SemanticClass id, e.g. 30 -> 'person'."""
+    """Lower-case name of a SemanticClass id, e.g. 30 -> 'person'; OTHER_CLASS_ID -> 'other'."""
+    if class_id == OTHER_CLASS_ID:
+        return "other"
     return SemanticClass(class_id).name.lower()
 
 

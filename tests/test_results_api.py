@@ -227,3 +227,12 @@ def test_damaged_files_are_one_line(run, tmp_path):
     results = Results.load(bad)  # futures are read on first use
     with pytest.raises(ResultsError, match="futures.csv: malformed row"):
         results.future(1, int(results.trajectory.stamps_ns[0]))
+
+
+def test_class_other_round_trips_through_tracks_csv_names():
+    from rugslam.results import _class_id
+    from rugslam.types import OTHER_CLASS_ID, SemanticClass, class_name
+
+    for cid in (int(SemanticClass.PERSON), int(SemanticClass.TROLLEY), OTHER_CLASS_ID):
+        assert _class_id(class_name(cid)) == cid
+    assert class_name(OTHER_CLASS_ID) == "other"  # the report's figure said "unlabeled" before

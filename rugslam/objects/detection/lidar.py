@@ -22,13 +22,8 @@ from rugslam.config import DetectionConfig
 from rugslam.objects.detection.classifier import CLASS_NAMES, ClusterClassifier, load_classifier
 from rugslam.objects.detection.clusters import Clusters, cluster_features, cluster_points
 from rugslam.objects.detection.ground import LocalGround, PatchworkGround, make_ground
-from rugslam.types import Box3D, Detection, SemanticClass
+from rugslam.types import OTHER_CLASS_ID, Box3D, Detection, SemanticClass
 
-#: Class id of a class-agnostic mover ("other"): a cluster the classifier does not know that
-#: is not in the static map and moved between sweeps. SemanticClass has no such member (its
-#: ids follow SemanticKITTI); 1 is unused there (SemanticKITTI's "outlier"), so it cannot be
-#: confused with a person (30) or trolley (20).
-OTHER_CLASS_ID = 1
 #: Detector class name of each output class id (the CSV's ``class`` column).
 CLASS_OF_ID = {
     int(SemanticClass.PERSON): "person",
