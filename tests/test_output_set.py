@@ -198,8 +198,14 @@ def test_ctrl_c_during_the_commit_waits_until_the_set_is_whole(tmp_path, monkeyp
         roll_forward(staging, target)
 
     monkeypatch.setattr(output_set, "_roll_forward", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        _write_set(out, "two", ("a.txt", "b.txt", "c.txt"))
+    # Ctrl-C as a terminal delivers it, even where this process was started with SIGINT ignored
+    # (a background job of a non-interactive shell: Python then keeps SIG_IGN)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            _write_set(out, "two", ("a.txt", "b.txt", "c.txt"))
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert set(_contents(out).values()) - {(out / MANIFEST).read_text()} == {"two"}
     assert _temps(tmp_path) == []
 
