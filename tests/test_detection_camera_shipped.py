@@ -10,10 +10,11 @@ import pytest
 from sim_helpers import tiny_scenario
 
 from rugslam.config import CameraDetectionConfig
+from rugslam.io.weights import meta_path, save_weights
 from rugslam.objects.detection.camera import ModelError, make_image_detector
 from rugslam.objects.detection.camera.centernet import STRIDE, build_network, decode
 from rugslam.objects.detection.camera.scoring import ImageScore, iou_2d
-from rugslam.objects.detection.camera.shipped import DEFAULT_WEIGHTS, meta_path, save_weights
+from rugslam.objects.detection.camera.shipped import DEFAULT_WEIGHTS
 from rugslam.sim.simulator import build
 from rugslam.types import SemanticClass
 

@@ -35,8 +35,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from rugslam.io.weights import save_weights
 from rugslam.objects.detection.camera.centernet import NECK, STRIDE, WIDTHS, build_network
-from rugslam.objects.detection.camera.shipped import CLASS_NAMES, DEFAULT_WEIGHTS, load_network, save_weights
+from rugslam.objects.detection.camera.shipped import CLASS_NAMES, DEFAULT_WEIGHTS, load_network
 from rugslam.sim.appearance import actor_colours
 from rugslam.sim.camera import Camera
 from rugslam.sim.scenario import load_scenario

@@ -23,12 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from rugslam.config import DetectionConfig
+from rugslam.io.weights import save_weights
 from rugslam.objects.detection.classifier import (
     CLASS_NAMES,
     DEFAULT_WEIGHTS,
     HIDDEN,
     build_network,
-    save_classifier,
 )
 from rugslam.objects.detection.clusters import FEATURE_NAMES
 from rugslam.objects.detection.ground import make_ground
@@ -210,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "config": cfg.model_dump(),
     }
-    save_classifier(net, meta, args.output)
+    save_weights(net, meta, args.output)
     log(f"wrote {args.output} and {Path(args.output).with_suffix('.json')}")
     print(json.dumps({"clusters": len(y), "epochs": norm["epochs"]}))
     return 0

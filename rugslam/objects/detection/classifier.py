@@ -13,13 +13,13 @@ small matrix products, cheaper than a torch call.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from rugslam.errors import RugslamError
+from rugslam.io.weights import meta_path, read_weights
 from rugslam.objects.detection.clusters import FEATURE_NAMES
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -46,10 +46,6 @@ def build_network(n_features: int, hidden: int = HIDDEN, n_classes: int = len(CL
     )
 
 
-def meta_path(weights: Path) -> Path:
-    return weights.with_suffix(".json")
-
-
 @dataclass
 class ClusterClassifier:
     """The trained network as numpy arrays plus its normalisation and class size priors."""
@@ -72,36 +68,12 @@ class ClusterClassifier:
         return e / e.sum(axis=1, keepdims=True)
 
 
-def save_classifier(net, meta: dict, path: str | Path) -> None:
-    """Write a trained network's state_dict and its JSON beside it (atomically)."""
-    import io
-
-    import torch
-
-    from rugslam.io.files import atomic_write_bytes, atomic_write_text
-
-    path = Path(path)
-    buf = io.BytesIO()
-    torch.save({k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}, buf)
-    atomic_write_bytes(path, buf.getvalue())
-    atomic_write_text(meta_path(path), json.dumps(meta, indent=1) + "\n")
-
-
 def load_classifier(path: str | Path | None = None) -> ClusterClassifier:
     """Load weights (default: the shipped ones); any problem is one ClassifierWeightsError line."""
-    import torch
-
     path = Path(path) if path is not None else DEFAULT_WEIGHTS
     meta_file = meta_path(path)
-    for f in (path, meta_file):
-        if not f.is_file():
-            raise ClassifierWeightsError(f"cluster classifier file not found: {f}")
+    state, meta = read_weights(path, ClassifierWeightsError, "cluster classifier")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many kinds on a truncated or foreign file
-        raise ClassifierWeightsError(f"{path}: not a readable weights file ({type(exc).__name__})") from None
-    try:
-        meta = json.loads(meta_file.read_text())
         names = tuple(meta["feature_names"])
         mean, std = np.asarray(meta["mean"], float), np.asarray(meta["std"], float)
         classes = tuple(meta["class_names"])

@@ -14,8 +14,6 @@ the detector is built, before any bag is read.
 
 from __future__ import annotations
 
-import io
-import json
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +21,7 @@ import cv2
 import numpy as np
 
 from rugslam.config import CameraDetectionConfig
+from rugslam.io.weights import meta_path, read_weights
 from rugslam.objects.detection.camera.centernet import build_network, decode
 from rugslam.objects.detection.camera.detections import (
     CLASS_IDS,
@@ -38,10 +37,6 @@ DEFAULT_WEIGHTS = WEIGHTS_DIR / "camera_centernet.pt"
 CLASS_NAMES = ("person", "trolley")
 
 
-def meta_path(weights: Path) -> Path:
-    return weights.with_suffix(".json")
-
-
 def to_input(rgb: np.ndarray, width: int, height: int) -> tuple[np.ndarray, float]:
     """(1, 3, height, width) float32 in 0..1 of ``rgb`` scaled to fit (aspect kept, zero padding
     right and bottom) and the scale (network px per image px)."""
@@ -54,34 +49,12 @@ def to_input(rgb: np.ndarray, width: int, height: int) -> tuple[np.ndarray, floa
     return np.ascontiguousarray(canvas.transpose(2, 0, 1)[None], np.float32) / 255.0, scale
 
 
-def save_weights(net: Any, meta: dict, path: str | Path) -> None:
-    """Write a trained network's state_dict and its JSON beside it (atomically)."""
-    import torch
-
-    from rugslam.io.files import atomic_write_bytes, atomic_write_text
-
-    path = Path(path)
-    buf = io.BytesIO()
-    torch.save({k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}, buf)
-    atomic_write_bytes(path, buf.getvalue())
-    atomic_write_text(meta_path(path), json.dumps(meta, indent=1) + "\n")
-
-
 def load_network(path: str | Path | None = None) -> tuple[Any, dict]:
     """The trained network (eval mode) and its JSON; any problem is one ModelError line."""
-    import torch
-
     path = Path(path).expanduser() if path is not None else DEFAULT_WEIGHTS
     meta_file = meta_path(path)
-    for f in (path, meta_file):
-        if not f.is_file():
-            raise ModelError(f"camera detector file not found: {f}")
+    state, meta = read_weights(path, ModelError, "camera detector")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many kinds on a truncated or foreign file
-        raise ModelError(f"{path}: not a readable weights file ({type(exc).__name__})") from None
-    try:
-        meta = json.loads(meta_file.read_text())
         classes = tuple(meta["class_names"])
         widths, neck = tuple(int(w) for w in meta["widths"]), int(meta["neck"])
         int(meta["input_width_px"]), int(meta["input_height_px"])
