@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rugslam.config import DetectionConfig, SceneContextConfig
+from rugslam.geometry import transform_points
 from rugslam.mapping.visibility import RangeImage
 from rugslam.objects.detection.classifier import CLASS_NAMES
 from rugslam.objects.detection.lidar import LidarDetector, SweepClusters, detections_of, other_detections
@@ -91,16 +92,6 @@ class ClusterEvidence:
         return free & (self._most(self.occupied, cfg.motion_veto_age_s) < cfg.motion_veto_share)
 
 
-def to_map(T_map_lidar: np.ndarray, xyz: np.ndarray) -> np.ndarray:
-    """(N, 3) float64 points moved by a pose, without BLAS.
-
-    Why not ``points @ R.T``: a multi-threaded OpenBLAS spends some 30x the CPU on this
-    (N, 3) x (3, 3) product when the machine's cores are busy (40 ms against 1.3 ms for 135k
-    points on this 2-core machine), and a sweep is transformed once per held image."""
-    p = np.asarray(xyz, np.float64).reshape(-1, 3)
-    return np.einsum("ij,nj->ni", T_map_lidar[:3, :3], p) + T_map_lidar[:3, 3]
-
-
 def sample_cluster_points(
     labels: np.ndarray, n_clusters: int, max_points: int
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -138,7 +129,7 @@ class SceneMemory:
         ``interval_s`` has passed since the last one held; True if it was held."""
         if self.images and (stamp_ns - self.images[-1][0]) < self.cfg.interval_s * NS_PER_S * 0.999:
             return False
-        pts = to_map(T_map_lidar, xyz)
+        pts = transform_points(T_map_lidar, xyz)
         self.images.append((int(stamp_ns), RangeImage(pts, T_map_lidar, self.cfg.resolution_deg)))
         self._stack = None
         return True
@@ -165,7 +156,7 @@ class SceneMemory:
             tested_cluster = np.asarray(test, bool)[np.maximum(labels, 0)]
             labels = np.where((labels >= 0) & tested_cluster, labels, -1)
         idx, seg = sample_cluster_points(labels, n_clusters, c.max_points)
-        q = to_map(T_map_lidar, np.asarray(xyz)[idx])
+        q = transform_points(T_map_lidar, np.asarray(xyz)[idx])
         if self._stack is None:
             self._stack = np.stack([im.image.ravel() for _, im in self.images])
         held = np.flatnonzero(use)
@@ -287,7 +278,7 @@ class ContextDetector:
         static = ev.static(c)
         exempt = np.zeros(len(found), bool)
         if np.any(actor & static):
-            centres = to_map(T_map_lidar, found.boxes[:, :3])
+            centres = transform_points(T_map_lidar, found.boxes[:, :3])
             exempt = self.tracks.exempt(centres, stamp_ns)
         demoted = actor & static & ~exempt
         probs = found.probs.copy()

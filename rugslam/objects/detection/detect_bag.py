@@ -129,6 +129,7 @@ def detect_bag(
     from rugslam.io.output_set import check_output_dir
     from rugslam.objects.detection.camera import ImageDetectionsCsv, camera_stage, make_image_detector
     from rugslam.objects.detection.lidar import LidarDetector
+    from rugslam.threads import single_threaded_blas
 
     cfg = cfg or Config()
     out = check_output_dir(output)
@@ -146,7 +147,7 @@ def detect_bag(
     image_rows = ImageDetectionsCsv()
     started = time.perf_counter()
     bar = tqdm(total=max_frames, unit="sweep", desc="detect", disable=not progress)
-    with open_bag(bag_path) as bag:
+    with open_bag(bag_path) as bag, single_threaded_blas():  # as rugslam map runs
         io, cam = cfg.io, image_detector is not None  # a camera topic named in io is checked only if used
         topics = find_topics(
             bag, lidar_topic or io.lidar_topic, None, io.camera_topic if cam else None,
