@@ -2,11 +2,11 @@
 
 numpy's OpenBLAS starts one thread per core for every matrix product. A run's products are
 tall and thin, (100k, 3) x (3, 3) point transforms and the like, where waking the other
-threads costs far more than the product: on this project's 2-core machine a sweep's point
-transform took 40 ms of CPU with two BLAS threads and 2 ms with one, and the whole pipeline's
-process CPU fell from about 360 to 270 ms a sweep (`python tools/profile_pipeline.py SIM
---objects`, the "process CPU" line, with and without). One BLAS thread leaves the second core
-to what uses it well: the bag decoding thread (:mod:`rugslam.io.prefetch`) and small_gicp.
+threads costs far more than the product: on this project's 2-core machine the whole
+pipeline's process CPU is 367.5 ms a sweep with the library's threads and 249.1 ms with one
+(`python tools/profile_pipeline.py SIM --objects [--blas-threads library]`, the "process CPU"
+line). One BLAS thread leaves the second core to what uses it well: the bag decoding thread
+(:mod:`rugslam.io.prefetch`) and small_gicp.
 """
 
 from __future__ import annotations
