@@ -1,10 +1,15 @@
 """Benchmark: `rugslam map` over a long simulated recording: resident memory and speed against time.
 
     python tools/bench_long.py [--scenario sim05] [--duration S] [--work DIR] [--interval S]
+                               [--beams N --columns N] [--no-camera]
 
 The scenario (one of sim03..sim07) is simulated once with ``--duration`` seconds (its actors'
 routes lengthened to fit; the terrain, and so the area the robot can cover, stays the
-scenario's) into ``DIR/<scenario>_<S>s/`` and kept for the next run. Then `rugslam map` runs on
+scenario's) into ``DIR/<scenario>_<S>s[_<beams>x<columns>][_nocam]/`` and kept for the next run.
+``--beams`` / ``--columns`` / ``--no-camera`` shrink the recording, not the scenario: at the
+scenario's 80 x 1800 lidar and 640 x 480 camera, 30 minutes are ~72 GB of bag (40 MB per
+recording second), more than a laptop (or this machine) keeps free; 32 x 1024 without camera
+are ~12 GB. Then `rugslam map` runs on
 its bag as a child process, and every ``--interval`` seconds of wall time the tool records the
 child's resident memory (RSS), its CPU time (user + system) and the sweeps it has finished (the
 lines of the streamed ``poses_tum.txt``). Written into ``DIR``:
@@ -44,21 +49,35 @@ class Sample:
     sweeps: int  # sweeps finished (streamed poses)
 
 
-def simulate(scenario: str, duration_s: float, work: Path) -> Path:
-    """Simulate ``scenario`` for ``duration_s`` into ``work`` once; returns the recording folder."""
+def recording_name(scenario: str, duration_s: float, lidar: tuple[int, int] | None, camera: bool) -> str:
+    """``<scenario>_<S>s[_<beams>x<columns>][_nocam]``: the recording's folder and files' stem."""
+    name = f"{scenario}_{duration_s:g}s"
+    if lidar is not None:
+        name += f"_{lidar[0]}x{lidar[1]}"
+    return name if camera else name + "_nocam"
+
+
+def simulate(scenario: str, duration_s: float, work: Path, lidar: tuple[int, int] | None = None,
+             camera: bool = True) -> Path:
+    """Simulate ``scenario`` for ``duration_s`` into ``work`` once; returns the recording folder.
+    ``lidar`` (beams, columns) replaces the scenario's lidar resolution; ``camera`` False records
+    no images."""
     from rugslam.sim.scenario import load_scenario, scenario_yaml
 
-    out = work / f"{scenario}_{duration_s:g}s"
+    out = work / recording_name(scenario, duration_s, lidar, camera)
     if (out / "ground_truth" / "lidar_poses_tum.txt").is_file():
         return out
     spec = load_scenario(scenario)
     spec.duration_s = duration_s
+    if lidar is not None:
+        spec.sensors.lidar.beams, spec.sensors.lidar.columns = lidar
+    spec.sensors.camera.enabled = camera
     # an actor walks at most ~1.6 m/s: its route must outlast the recording (the robot follows
     # actor 1); the routes wander inside the same terrain, so the covered area stays bounded
     fast_mps = max(spec.actors.person_speed_mps[1], spec.actors.trolley_speed_mps[1])
     spec.actors.route_length_m = max(spec.actors.route_length_m, 1.5 * fast_mps * duration_s + 100.0)
     work.mkdir(parents=True, exist_ok=True)
-    yaml_path = work / f"{scenario}_{duration_s:g}s.yaml"
+    yaml_path = work / f"{out.name}.yaml"
     yaml_path.write_text(scenario_yaml(spec))
     argv = [sys.executable, "-m", "rugslam.cli", "sim", str(yaml_path), "-o", str(out), "-q"]
     subprocess.run(argv, check=True)
@@ -104,7 +123,8 @@ def window_speed(samples: list[Sample], first: bool, sweeps: int) -> float:
         a = done[0]
         b = next((s for s in done if s.sweeps - a.sweeps >= sweeps), done[-1])
     else:
-        b = done[-1]
+        # the first sample at the final count: what follows (the report, the map files) is no sweep
+        b = next(s for s in done if s.sweeps == done[-1].sweeps)
         a = next((s for s in reversed(done) if b.sweeps - s.sweeps >= sweeps), done[0])
     return (b.sweeps - a.sweeps) / max(b.cpu_s - a.cpu_s, 1e-9)
 
@@ -162,9 +182,15 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=1800.0, help="s of recording (default 1800)")
     parser.add_argument("--work", type=Path, default=Path("out/bench_long"), help="working folder")
     parser.add_argument("--interval", type=float, default=5.0, help="s of wall time between samples")
+    parser.add_argument("--beams", type=int, help="lidar beams (default: the scenario's)")
+    parser.add_argument("--columns", type=int, help="lidar firings per revolution (default: the scenario's)")
+    parser.add_argument("--no-camera", action="store_true", help="record no images")
     args = parser.parse_args()
-    recording = simulate(args.scenario, args.duration, args.work)
-    name = f"long_{args.scenario}_{args.duration:g}s"
+    if (args.beams is None) != (args.columns is None):
+        parser.error("--beams and --columns go together")
+    lidar = None if args.beams is None else (args.beams, args.columns)
+    recording = simulate(args.scenario, args.duration, args.work, lidar, not args.no_camera)
+    name = "long_" + recording.name
     samples, code = record(recording / "bag", args.work / f"{name}_map", args.interval)
     if code != 0 or len(samples) < 3:
         print(f"bench_long: rugslam map exited {code} after {len(samples)} samples", file=sys.stderr)
