@@ -34,6 +34,7 @@ from rugslam.io.output_set import check_output_dir
 from rugslam.io.plausibility import InputReport, check_inputs
 from rugslam.io.prefetch import prefetch
 from rugslam.mapping.removal import StaticMapper
+from rugslam.mapping.worker import MapperThread
 from rugslam.objects.detection.camera import CameraStage, ImageDetector, camera_stage, make_image_detector
 from rugslam.objects.detection.context import ContextDetector
 from rugslam.objects.detection.lidar import LidarDetector
@@ -163,6 +164,9 @@ class Pipeline:
         self.graph = LioGraph(cfg.slam, T, use_imu)
         self.odometry = Odometry(cfg.slam, T, use_imu, graph=self.graph)
         self.mapper = StaticMapper(cfg.mapping, voxel_m=cfg.slam.map_export_voxel_m)
+        # the mapper decides each sweep delay_sweeps late and nothing upstream reads it: it can
+        # work in a thread of its own while the next sweeps are registered and tracked
+        self.mapping = MapperThread(self.mapper) if cfg.mapping.thread else None
         # the object stages: detection in the lidar frame, tracking in map with the estimated pose
         self.detector = LidarDetector(cfg.detection) if objects else None
         # the scene's memory (detection.context): past sweeps at their poses say which clusters
@@ -278,24 +282,35 @@ class Pipeline:
         return boxes
 
     def _clean(self, result: FrameResult) -> list[tuple[int, np.ndarray]]:
-        """The sweep, deskewed into ``map`` in bag order, through the static mapper."""
-        sweep, valid = result.sweep, result.valid
-        points = np.full((len(sweep), 3), np.nan)
-        points[valid] = transform_points(result.T_map_lidar, result.points())
-        times_ns = np.full(len(sweep), sweep.stamp_ns, np.int64)
-        times_ns[valid] += np.round(result.estimate.times_s * NS_PER_S).astype(np.int64)
+        """The sweep, deskewed into ``map`` in bag order, through the static mapper (in its
+        thread, with ``mapping.thread``); the labels of the sweeps committed meanwhile."""
         tracks = result.tracks.records() if result.tracks is not None else ()
-        return self.mapper.add_sweep(
-            result.index, points, times_ns, valid, tracks, result.T_map_lidar, sweep.intensity, result.futures
-        )
+        lidar_points = result.points()
+
+        def mapper_args() -> tuple:
+            sweep, valid = result.sweep, result.valid
+            points = np.full((len(sweep), 3), np.nan)
+            points[valid] = transform_points(result.T_map_lidar, lidar_points)
+            times_ns = np.full(len(sweep), sweep.stamp_ns, np.int64)
+            times_ns[valid] += np.round(result.estimate.times_s * NS_PER_S).astype(np.int64)
+            return (result.index, points, times_ns, valid, tracks, result.T_map_lidar, sweep.intensity,
+                    result.futures)  # fmt: skip
+
+        if self.mapping is not None:
+            return self.mapping.submit(mapper_args)
+        return self.mapper.add_sweep(*mapper_args())
 
     def finish(self) -> list[tuple[int, np.ndarray]]:
         """End of the input (or an interrupted run): the labels of every sweep still held."""
+        if self.mapping is not None:
+            return self.mapping.finish()
         return self.mapper.finish()
 
     def results(self) -> Results:
         """The run so far: final trajectory, keyframes, per-sweep records and the maps (call
         :meth:`finish` first for the sweeps the mapper still holds)."""
+        if self.mapping is not None:  # the maps are read here: the worker must be idle
+            self.mapping.wait()
         return Results(
             trajectory=self.odometry.trajectory(),
             keyframes=self.odometry.keyframes(),

@@ -182,3 +182,18 @@ def test_the_same_bag_twice_gives_the_same_outputs(recording, tmp_path, capsys):
         assert main(args) == 0
     for file in ("poses_tum.txt", "tracks.csv", "static_map.pcd", "labels/000010.label"):
         assert (tmp_path / "a" / file).read_bytes() == (tmp_path / "b" / file).read_bytes(), file
+
+
+def test_mapper_thread_gives_the_inline_outputs(mapped, recording, tmp_path):
+    """mapping.thread: the same sweeps through the same mapper, so the same bytes."""
+    status, inline = mapped
+    cfg = tmp_path / "thread.yaml"
+    cfg.write_text("mapping: {thread: true}\n")
+    out = tmp_path / "threaded"
+    assert main(["map", str(recording / "bag"), "-o", str(out), "-q", "--config", str(cfg), "--no-report"]) == 0
+    labels = sorted(p.name for p in (inline / "labels").glob("*.label"))
+    assert labels == sorted(p.name for p in (out / "labels").glob("*.label")) and labels
+    for name in labels:
+        assert (inline / "labels" / name).read_bytes() == (out / "labels" / name).read_bytes()
+    for name in ("static_map.pcd", "raw_map.pcd", "poses_tum.txt", "tracks.csv"):
+        assert (inline / name).read_bytes() == (out / name).read_bytes(), name
