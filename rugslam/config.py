@@ -118,6 +118,11 @@ class PredictionConfig(Section):
     future_steps: int = Field(40, ge=1, description="frames predicted")
     hz: float = Field(10.0, gt=0, description="Hz, track sampling rate the model is trained at")
     num_candidates: int = Field(5, ge=1, description="K, memories read per track = candidate futures")
+    candidate_spread: bool = Field(
+        True,
+        description="best-of-K futures: the selected one, then memories spread by end point over a pool "
+        "fitted at training (false: the K most similar memories, the paper's) (bool)",
+    )
     selection_rule: Literal["blend", "nearest"] = Field(
         "blend",
         description="how the Kalman rollout picks the future: nearest candidate (the paper) or the blend "

@@ -81,7 +81,8 @@ def test_selection_picks_the_candidate_nearest_the_kalman_rollout(model, windows
     out = predictor.predict_windows(windows.past[:10])
     steps = predictor.selection_steps
     assert steps == 5  # 1 s at 5 Hz
-    dist = np.linalg.norm(out.candidates[:, :, :steps] - out.kalman[:, None, :steps], axis=-1).mean(-1)
+    # the selection reads the K most similar memories (best-of-K's candidates may be spread)
+    dist = np.linalg.norm(out.nearest[:, :, :steps] - out.kalman[:, None, :steps], axis=-1).mean(-1)
     chosen = np.linalg.norm(out.selected[:, :steps] - out.kalman[:, :steps], axis=-1).mean(-1)
     assert np.allclose(chosen, dist.min(1))
     assert select_nearest(np.array([[[[0.0]], [[1.0]]]]), np.array([[[0.9]]]), 1).tolist() == [1]

@@ -31,6 +31,11 @@ predicts every sweep's tracks from those inputs exactly as the run's ``TrackFutu
 its futures are scored as ``rugslam eval run`` scores futures.csv (ADE / FDE in x-y against the
 matched objects' true futures). The inputs do not depend on the predictor, so this is the run's
 futures.csv with that predictor, without running the pipeline once per predictor.
+With ``--reuse`` (``eth``, ``kitti``) a model already in ``--out`` (``model_NAME``) is scored
+instead of trained again, so a change of what happens after training (the selection, best-of-K's
+spread) costs seconds; a model saved before the spread existed gets it fitted on the held-out
+tracks its training used (the validation files, or the seed's held-out share of the training
+tracks, as ``train`` draws them), and is saved again with it.
 ``speed``: wall time of one batched ``Predictor.predict`` call for N tracks (MANTRA candidates
 + Kalman selection), on one CPU thread, for the ETH shape and the 10 Hz 2 s / 4 s shape.
 """
@@ -62,7 +67,7 @@ from rugslam.objects.prediction.io import load_model, load_shipped_model, save_m
 from rugslam.objects.prediction.mantra import Mantra, MantraSpec
 from rugslam.objects.prediction.online import predict_online
 from rugslam.objects.prediction.predictor import ModelCard, PredictionModel, Predictor
-from rugslam.objects.prediction.train import train
+from rugslam.objects.prediction.train import fit_spread, split_tracks, train
 from rugslam.sim.scenario import load_scenario
 from rugslam.sim.trajectories import write_trajectories
 
@@ -151,21 +156,47 @@ def train_and_score(
     best_of: tuple[int, ...] = (5,),
 ) -> dict[str, tuple[float, float]]:
     """Train on ``windows``, save the model, print the test table; ADE/FDE at the end per method."""
-    start = time.monotonic()
-    model = train(windows, cfg.hz, cfg, args.seed, args.minutes, _log, validation)
-    minutes = (time.monotonic() - start) / 60
-    save_model(model, args.out / f"model_{name}")
+    model, minutes = trained(args, name, windows, cfg, validation)
     predictor = Predictor.for_model(model, cfg)
     test = load_windows(test_files, cfg.past_steps, cfg.future_steps)
     report = evaluate(predictor, test, best_of, cfg.lsf_degree)
     print(
         f"\n### {name}: {len(windows)} training windows, {minutes:.1f} min training, "
-        f"{len(model.net.memory)} memories, selection {predictor.selection}, "
+        f"{len(model.net.memory)} memories, selection {predictor.selection}, {predictor.spread}, "
         f"{len(report.windows)} test windows\n"
     )
     print(report.table(), flush=True)
     end = report.horizons[-1][0]
     return {m.name: (m.ade[end], m.fde[end]) for m in report.methods}
+
+
+def trained(
+    args: argparse.Namespace,
+    name: str,
+    windows: Windows,
+    cfg: PredictionConfig,
+    validation: Windows | None = None,
+    clock=time.monotonic,
+) -> tuple[PredictionModel, float]:
+    """The model of ``model_NAME`` in ``--out``: trained on ``windows`` and saved, or with
+    ``--reuse`` the one saved there (see the module docstring); and its training minutes."""
+    folder = args.out / f"model_{name}"
+    if not (args.reuse and folder.is_dir()):
+        start = clock()
+        model = train(windows, cfg.hz, cfg, args.seed, args.minutes, _log, validation, clock=clock)
+        minutes = (clock() - start) / 60
+        save_model(model, folder)
+        return model, minutes
+    model = load_model(folder)
+    log = model.card.training
+    if cfg.candidate_spread and "spread_ade_fde_m" not in log:
+        if validation is None:  # the held-out share train() drew first from the seed's generator
+            _, validation = split_tracks(windows, cfg.validation_fraction, np.random.default_rng(args.seed))
+        model.card.spread, spread_log = fit_spread(model, validation, cfg)
+        log.update(spread_log)
+        save_model(model, folder)
+    _log(f"{folder}: reused, spread {model.card.spread}")
+    return model, (log["stage1_s"] + log["stage2_s"]) / 60
 
 
 def bench_sim(args: argparse.Namespace) -> None:
@@ -281,10 +312,7 @@ def kitti_fold(args: argparse.Namespace, cfg: PredictionConfig, folds: list[list
     windows = load_windows(train_files, KITTI_PAST, KITTI_FUTURE)
     test = load_windows(folds[i], KITTI_PAST, KITTI_FUTURE)
     clock = time.process_time if args.cpu else time.monotonic
-    start = clock()
-    model = train(windows, KITTI_HZ, cfg, args.seed, args.minutes, _log, clock=clock)
-    minutes = (clock() - start) / 60
-    save_model(model, args.out / f"model_kitti_fold{i}")
+    model, minutes = trained(args, f"kitti_fold{i}", windows, cfg, clock=clock)
     predictor = Predictor.for_model(model, cfg)
     names = " ".join(f.stem.removeprefix("drive_") for f in folds[i])
     out = {
@@ -292,7 +320,7 @@ def kitti_fold(args: argparse.Namespace, cfg: PredictionConfig, folds: list[list
         "minutes": minutes,
         "head": f"fold {i}: test drives {names} ({len(test)} windows), train {len(windows)} windows, "
         f"{minutes:.1f} min {'CPU' if args.cpu else 'wall'}, {len(model.net.memory)} memories, "
-        f"selection {predictor.selection}",
+        f"selection {predictor.selection}, {predictor.spread}",
     }
     if args.online:
         out["online"] = evaluate_online(predictor, test, (5, 20), cfg.lsf_degree)
@@ -431,6 +459,7 @@ def main() -> None:
     eth.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
     eth.add_argument("--seed", type=int, default=0)
     eth.add_argument("--out", type=Path, default=Path("out/bench_prediction"), help="models and JSON go here")
+    eth.add_argument("--reuse", action="store_true", help="score the models already in --out, no training")
     eth.set_defaults(func=bench_eth)
     kitti = sub.add_parser("kitti", help="cross-validation over the KITTI drives (2D, 10 Hz, 20/40)")
     kitti.add_argument("--minutes", type=float, default=8.0, help="training budget per fold, min")
@@ -439,6 +468,7 @@ def main() -> None:
     kitti.add_argument("--jobs", type=int, default=1, help="folds trained at once, one process each")
     kitti.add_argument("--online", action="store_true", help="also score with the memory written online")
     kitti.add_argument("--config", help="YAML overlay (its prediction section)")
+    kitti.add_argument("--reuse", action="store_true", help="score the models already in --out, no training")
     kitti.add_argument("--seed", type=int, default=0)
     kitti.add_argument("--data", type=Path, default=KITTI, help="folder of drive_NNNN.txt files")
     kitti.add_argument(

@@ -396,6 +396,8 @@ prediction:
   hz: 10.0
   # K, memories read per track = candidate futures
   num_candidates: 5
+  # best-of-K futures: the selected one, then memories spread by end point over a pool fitted at training (false: the K most similar memories, the paper's) (bool)
+  candidate_spread: true
   # how the Kalman rollout picks the future: nearest candidate (the paper) or the blend fitted on held-out tracks (unitless choice)
   selection_rule: blend
   # s, the Kalman rollout the candidates are compared with

@@ -131,7 +131,8 @@ def evaluate(
         # The paper's rule exactly: the nearest candidate over the rollout's first second.
         paper = replace(predictor.selection, rule="nearest", horizon_s=1.0, min_steps=1)
         steps = paper.steps(predictor.hz, predictor.future_steps)
-        nearest = select(out.candidates[:, : predictor.num_candidates], out.kalman, paper, steps)
+        memories = out.candidates if out.nearest is None else out.nearest  # the K most similar
+        nearest = select(memories[:, : predictor.num_candidates], out.kalman, paper, steps)
         methods.append(_scores("rugslam (K=1, paper's selection)", displacement(nearest[:, :f], truth), hs))
     if predictor.model is not None:
         cand = displacement(out.candidates[:, :, :f], truth[:, None])

@@ -21,6 +21,7 @@ import torch
 from rugslam.io.files import atomic_path
 from rugslam.objects.prediction.mantra import Mantra, MantraSpec
 from rugslam.objects.prediction.predictor import ModelCard, PredictionError, PredictionModel, Selection
+from rugslam.objects.prediction.spread import Spread
 
 #: The shipped model's folder inside the package (package data, see pyproject.toml).
 SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "sim_mantra"
@@ -54,9 +55,9 @@ def load_model(folder: str | Path) -> PredictionModel:
         raw = json.loads((folder / CARD).read_text())
         if raw.pop("format_version", None) != FORMAT_VERSION:
             raise PredictionError(f"{folder / CARD}: unsupported model format")
-        card = ModelCard(
-            **{**raw, "spec": MantraSpec(**raw["spec"]), "selection": Selection(**raw["selection"])}
-        )
+        parts = {"spec": MantraSpec(**raw["spec"]), "selection": Selection(**raw["selection"])}
+        # models written before the spread existed give the K most similar memories, as they did
+        card = ModelCard(**{**raw, **parts, "spread": Spread(**raw.get("spread", {}))})
         blob = torch.load(folder / WEIGHTS, map_location="cpu", weights_only=True)
         net = Mantra(card.spec)
         net.load_state_dict(blob["state_dict"])

@@ -15,6 +15,11 @@ selection horizon (1 s), picks among them. ``Selection.rule`` says how:
 The horizon is read in seconds but never covers fewer than ``min_steps`` points: at 2.5 Hz
 1 s is 2 points, too few to tell candidates apart. A track whose history is shorter than
 MANTRA's input is predicted by the Kalman filter alone.
+
+The K candidates a caller gets (best-of-K) are either the K most similar memories' futures
+(the paper's) or, with the model's ``Spread`` (``spread.py``), the selected future followed by
+memories spread out by their end points; the selection itself always reads the
+``num_candidates`` most similar.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from rugslam.errors import RugslamError
 from rugslam.objects.prediction.baselines import kalman_filter
 from rugslam.objects.prediction.data import normalizer_for
 from rugslam.objects.prediction.mantra import Mantra, MantraSpec
+from rugslam.objects.prediction.spread import Spread, spread_candidates
 from rugslam.types import Futures, s_to_ns
 
 
@@ -64,6 +70,7 @@ class ModelCard:
     kf_accel_std_mps2: float
     kf_meas_std_m: float
     selection: Selection = field(default_factory=Selection)  # fitted on held-out tracks
+    spread: Spread = field(default_factory=Spread)  # best-of-K's candidates, fitted on held-out tracks
     training: dict = field(default_factory=dict)  # what training did: windows, losses, minutes, seed
 
 
@@ -80,10 +87,11 @@ class WindowPrediction:
     """Predictions for (N, P, D) histories of one length."""
 
     selected: np.ndarray  # (N, F, D) metres, the K=1 prediction
-    candidates: np.ndarray  # (N, K, F, D) metres, most similar memory first
+    candidates: np.ndarray  # (N, K, F, D) metres, best-of-K's: most similar memory first, or spread
     kalman: np.ndarray  # (N, F, D) metres, the Kalman filter's rollout
     from_kf: np.ndarray  # (N,) bool, True where the Kalman filter predicted alone
     alone: np.ndarray | None = None  # (N, F, D) metres, the network's guess from the past alone
+    nearest: np.ndarray | None = None  # (N, K', F, D) metres, the selection's input: most similar first
 
 
 def reference_distance(candidates: np.ndarray, reference: np.ndarray, steps: int) -> np.ndarray:
@@ -161,9 +169,11 @@ class Predictor:
         hz: float | None = None,
         kf_accel_std_mps2: float = 0.5,
         kf_meas_std_m: float = 0.05,
+        spread: Spread | None = None,
     ) -> None:
         self.model = model
         self.num_candidates = num_candidates
+        self.spread = spread or (model.card.spread if model is not None else Spread())
         if model is not None:
             card = model.card
             self.hz = card.hz
@@ -196,12 +206,14 @@ class Predictor:
 
     @classmethod
     def for_model(cls, model: PredictionModel, cfg: PredictionConfig) -> Predictor:
-        """``model`` with the config's K and selection: its fitted blend, or the paper's rule."""
+        """``model`` with the config's K and selection (its fitted blend, or the paper's rule)
+        and its fitted spread of best-of-K, unless ``cfg.candidate_spread`` turns that off."""
         if cfg.selection_rule == model.card.selection.rule:
             selection = model.card.selection  # fitted with its own horizon
         else:
             selection = Selection(cfg.selection_rule, cfg.selection_horizon_s, cfg.selection_min_steps)
-        return cls(model, num_candidates=cfg.num_candidates, selection=selection)
+        spread = model.card.spread if cfg.candidate_spread else Spread()
+        return cls(model, num_candidates=cfg.num_candidates, selection=selection, spread=spread)
 
     def check_rate(self, hz: float) -> None:
         """Refuse tracks sampled at another rate than the model was trained at."""
@@ -230,11 +242,17 @@ class Predictor:
         if self.model is None or past.shape[1] < self.past_steps or n == 0:
             return WindowPrediction(kalman, np.repeat(kalman[:, None], k, axis=1), kalman, np.ones(n, bool))
         self._check_dim(past.shape[2])
-        candidates, alone = self.mantra_candidates(past[:, -self.past_steps :], k)
+        read = max(k, self.spread.memories_read(k), self.num_candidates)
+        memories, alone = self.mantra_candidates(past[:, -self.past_steps :], read)
         # Selection among the K most similar memories (the paper's K), even if more were asked.
-        cands = candidates[:, : self.num_candidates]
-        selected = select(cands, kalman, self.selection, self.selection_steps, alone)
-        return WindowPrediction(selected, candidates, kalman, np.zeros(n, bool), alone)
+        nearest = memories[:, : self.num_candidates]
+        selected = select(nearest, kalman, self.selection, self.selection_steps, alone)
+        if self.spread.enabled:
+            kk = min(k, memories.shape[1])
+            candidates = spread_candidates(selected, memories, kk, self.spread.pool_ratio)
+        else:
+            candidates = memories[:, :k]
+        return WindowPrediction(selected, candidates, kalman, np.zeros(n, bool), alone, nearest)
 
     def mantra_candidates(self, past: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(N, K, F, D) world-frame candidates of (N, P, D) histories, and (N, F, D) the

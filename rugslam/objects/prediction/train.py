@@ -13,7 +13,8 @@ same data, shape and seed goes on from the last saved epoch under a fresh time b
 and the selection then run again on the resumed weights.
 
 Last, the selection blend (``predictor.Selection``) is fitted on held-out tracks: the given
-validation windows, or a share of the training tracks kept out of both stages.
+validation windows, or a share of the training tracks kept out of both stages; then, on the
+same tracks, the pool best-of-K's candidates are spread over (``spread.Spread``).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ from rugslam.objects.prediction.predictor import (
     blend,
     reference_distance,
 )
+from rugslam.objects.prediction.spread import Spread, spread_candidates
 
 # Samples scored against the memory before it is written: a batch of them reads the same
 # memory, which keeps stage 2 fast; small, so near-duplicates rarely enter together.
@@ -56,6 +58,8 @@ _BLEND_TEMPERATURES_M = (0.0, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6, 100.0)
 _BLEND_KF_WEIGHTS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 # Shares of the network's own guess from the past alone (1 = that guess alone).
 _BLEND_OWN_WEIGHTS = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
+# Memories considered per best-of-K candidate (spread.py); the fit also tries the spread off.
+_SPREAD_POOL_RATIOS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 6.0)
 # Held-out windows scored per blend candidate (a sample keeps the fit to a second).
 _MAX_SELECTION_WINDOWS = 20000
 
@@ -160,7 +164,8 @@ def fingerprint(
     h = hashlib.sha256()
     h.update(past.numpy().tobytes())
     h.update(future.numpy().tobytes())
-    settings = cfg.model_dump(exclude={"max_train_minutes", "stage1_epochs", "model_dir"})
+    # what stage 1 does not read may change without refusing the checkpoint
+    settings = cfg.model_dump(exclude={"max_train_minutes", "stage1_epochs", "model_dir", "candidate_spread"})
     h.update(json.dumps([repr(spec), settings, seed], sort_keys=True, default=str).encode())
     return h.hexdigest()[:16]
 
@@ -387,6 +392,34 @@ def fit_selection(model: PredictionModel, held_out: Windows, cfg: PredictionConf
     return (fitted if cfg.selection_rule == "blend" else paper), log
 
 
+def fit_spread(model: PredictionModel, held_out: Windows, cfg: PredictionConfig) -> tuple[Spread, dict]:
+    """The spread of best-of-K (K = ``cfg.num_candidates``) with the lowest best-of-K ADE + FDE
+    on held-out windows, with the model's fitted selection; off (the K most similar memories)
+    is one point of the grid, so the spread does no worse than the paper's K there.
+
+    Returns the spread and a log: held-out best-of-K ADE/FDE (m) off and with it.
+    """
+    k = cfg.num_candidates
+    idx = np.random.default_rng(0).permutation(len(held_out))[:_MAX_SELECTION_WINDOWS]
+    truth = held_out.future[idx]
+    widest = Spread(True, max(_SPREAD_POOL_RATIOS))
+    predictor = Predictor(model, num_candidates=k, spread=Spread())
+    # the K most similar and, with room for the widest pool, the memories behind them
+    out = predictor.predict_windows(held_out.past[idx], max(k, widest.memories_read(k)))
+    k = min(k, out.candidates.shape[1])  # a memory smaller than K gives fewer, as predict() does
+
+    def score(candidates: np.ndarray) -> tuple[float, float]:
+        dist = np.linalg.norm(candidates[:, :k] - truth[:, None], axis=-1)  # (N, K, F)
+        return float(dist.mean(-1).min(1).mean()), float(dist[:, :, -1].min(1).mean())
+
+    grid = {Spread(): score(out.candidates)}
+    for ratio in _SPREAD_POOL_RATIOS:
+        grid[Spread(True, ratio)] = score(spread_candidates(out.selected, out.candidates, k, ratio))
+    best = min(grid, key=lambda spread: sum(grid[spread]))
+    log = {"spread_off_ade_fde_m": list(grid[Spread()]), "spread_ade_fde_m": list(grid[best])}
+    return best, log
+
+
 def train(
     windows: Windows,
     hz: float,
@@ -446,6 +479,10 @@ def train(
     if validation is not None:
         model.card.selection, selection_log = fit_selection(model, validation, cfg)
         progress(f"selection on {selection_log['held_out_windows']} held-out windows: {model.card.selection}")
+        if cfg.candidate_spread:
+            model.card.spread, spread_log = fit_spread(model, validation, cfg)
+            selection_log.update(spread_log)
+            progress(f"best-of-{cfg.num_candidates} on the same windows: {model.card.spread}")
     else:
         model.card.selection = Selection("nearest", cfg.selection_horizon_s, cfg.selection_min_steps)
     model.card.training = {
