@@ -20,6 +20,9 @@ tested by a model trained on the other folds' drives (its selection fitted on tr
 those drives), so nothing is chosen on the drives it is scored on. Prints the table of every
 fold and the pooled one (every held-out window once), at every second up to 4 s, K = 1, 5, 20,
 beside the Kalman filter, LSF and constant velocity, and MANTRA's published test-drive anchors.
+The best-of-K rows score the predictor's K candidates: with ``prediction.candidate_spread`` (the
+default) the K=1 future and memories spread by end point (``spread.py``), else the paper's K most
+similar memories (``--config`` with ``prediction: {candidate_spread: false}``).
 With ``--online`` each fold is scored a second time with the memory written as the test drives
 play: a track's window enters the memory (if the controller picks it) once its future is past.
 ``runs``: the predictors inside ``rugslam map``: the whole pipeline runs once over each simulator
