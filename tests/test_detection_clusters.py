@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rugslam.objects.detection.clusters import N_FEATURES, cluster_features, cluster_points, voxel_components
+from rugslam.objects.detection.clusters import (
+    N_FEATURES,
+    cluster_features,
+    cluster_point_sets,
+    cluster_points,
+    voxel_components,
+)
 from rugslam.objects.detection.lidar import complete_boxes
 
 
@@ -82,3 +88,26 @@ def test_complete_boxes_grow_away_from_the_sensor():
     assert done[4] == pytest.approx(0.6) and done[5] == pytest.approx(0.35)
     assert done[0] == pytest.approx(10.0 + 0.15)  # the hidden 0.3 m lies behind the visible face
     assert done[1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_point_sets_are_in_the_box_frame_and_thin_or_repeat_points():
+    yaw, size = 0.8, (1.2, 0.7, 1.0)
+    big = box_surface(np.array([6.0, -3.0]), size, yaw, n=2000, seed=3)
+    small = box_surface(np.array([-5.0, 4.0]), (0.3, 0.3, 0.5), 0.0, n=12, seed=4)
+    xyz = np.vstack([big, small])
+    clusters, order = cluster_points(xyz, xyz[:, 2], 0.2, 5)
+    assert len(clusters) == 2
+    sets = cluster_point_sets(xyz, xyz[:, 2], order, clusters, np.arange(2), 32)
+    assert sets.shape == (2, 32, 3) and sets.dtype == np.float32
+    first = int(np.argmax(clusters.counts))
+    # the box-shaped cluster: along / across its box within half its length / width, height kept
+    along, across, h = sets[first].T
+    fit_l, fit_w = clusters.boxes[first, 4:6]  # the fitted box: within 0.02 m of the true one
+    assert abs(fit_l - 1.2) < 0.02 and abs(fit_w - 0.7) < 0.02
+    assert np.abs(along).max() <= fit_l / 2 + 1e-4 and np.abs(across).max() <= fit_w / 2 + 1e-4
+    assert np.abs(along).max() > 0.45  # the thinned set still spans the box
+    assert h.min() >= 0 and h.max() <= 1.0 + 1e-6
+    # the 12-point cluster repeats its own points: every point at least twice, none invented
+    rows = {tuple(r) for r in sets[1 - first].round(5)}
+    assert len(rows) == clusters.counts[1 - first] == 12
+    assert cluster_point_sets(xyz, xyz[:, 2], order, clusters, np.zeros(0, int), 32).shape == (0, 32, 3)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -11,13 +12,17 @@ from sim_helpers import tiny_scenario
 from rugslam.cli import main
 from rugslam.config import DetectionConfig
 from rugslam.geometry import transform_boxes
+from rugslam.io.weights import save_weights
 from rugslam.objects.detection.classifier import (
     CLASS_NAMES,
     DEFAULT_WEIGHTS,
     ClassifierWeightsError,
+    build_network,
+    build_point_network,
     load_classifier,
     meta_path,
 )
+from rugslam.objects.detection.clusters import N_FEATURES
 from rugslam.objects.detection.detect_bag import CSV_HEADER
 from rugslam.objects.detection.lidar import OTHER_CLASS_ID, LidarDetector, SweepClusters, other_detections
 from rugslam.objects.detection.sim_sweeps import iter_labelled_sweeps
@@ -113,6 +118,36 @@ def test_rugslam_detect_with_corrupt_weights_exits_2_before_reading(recording, t
     err = capsys.readouterr().err.strip()
     assert rc == 2 and err.count("\n") == 0 and "weights" in err
     assert not (tmp_path / "o" / "detections_lidar.csv").exists()
+
+
+def _point_weights(tmp_path, net, kind="pointnet"):
+    meta = json.loads(meta_path(DEFAULT_WEIGHTS).read_text())
+    meta.update(kind=kind, n_points=8, mean=[0.0] * N_FEATURES, std=[1.0] * N_FEATURES)
+    path = tmp_path / f"{kind}.pt"
+    save_weights(net, meta, path)
+    return path
+
+
+def test_point_set_classifier_in_numpy_matches_its_torch_network(tmp_path):
+    import torch
+
+    torch.manual_seed(0)
+    net = build_point_network(N_FEATURES)
+    clf = load_classifier(_point_weights(tmp_path, net))
+    assert clf.needs_points and clf.n_points == 8
+    rng = np.random.default_rng(0)
+    feats, pts = rng.normal(size=(5, N_FEATURES)), rng.normal(size=(5, 8, 3)).astype(np.float32)
+    with torch.no_grad():
+        want = torch.softmax(net(torch.tensor(feats, dtype=torch.float32), torch.tensor(pts)), 1).numpy()
+    got = clf.predict_proba(feats, pts)
+    assert np.allclose(got, want, atol=1e-5)
+    # a max over the points: the same points twice over (a small cluster's repeats) change nothing
+    assert np.allclose(clf.predict_proba(feats, np.concatenate([pts, pts], axis=1)), got, atol=1e-6)
+    with pytest.raises(ValueError, match="points"):
+        clf.predict_proba(feats)
+    # the JSON says pointnet but the tensors are a features-only MLP: one clear error
+    with pytest.raises(ClassifierWeightsError, match="tensor shapes|unexpected tensors"):
+        load_classifier(_point_weights(tmp_path, build_network(N_FEATURES)))
 
 
 def test_other_detections_only_for_unknown_movers():

@@ -18,6 +18,7 @@ import json
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,9 @@ from rugslam.objects.detection.classifier import (
     CLASS_NAMES,
     DEFAULT_WEIGHTS,
     HIDDEN,
+    POINT_WIDTHS,
     build_network,
+    build_point_network,
 )
 from rugslam.objects.detection.clusters import FEATURE_NAMES
 from rugslam.objects.detection.ground import make_ground
@@ -41,22 +44,74 @@ CLUTTER = CLASS_NAMES.index("clutter")
 _CLASS_INDEX = {int(SemanticClass.PERSON): CLASS_NAMES.index("person"), int(SemanticClass.TROLLEY): 1}
 
 
-def ensure_recording(work: Path, scenario: str, duration: float | None) -> Path:
-    """The recording folder of a scenario, simulated (niced) if it is not there yet."""
+#: The crowd variants: each training scenario's world (same seed, so the same terrain and
+#: vegetation) with many more actors closer to the route and no camera (the lidar classifier
+#: needs no image, and rendering is most of a sweep's cost). Training-only data.
+CROWD_PERSONS, CROWD_TROLLEYS, CROWD_SPREAD_M = 30, 12, (1.0, 20.0)
+
+
+def crowd_scenario(scenario: str):
+    """The crowd variant (a Scenario named ``crowdNN``) of a training scenario ``simNN``."""
+    from rugslam.sim.scenario import load_scenario
+
+    base = load_scenario(scenario)
+    actors = base.actors.model_copy(
+        update={"persons": CROWD_PERSONS, "trolleys": CROWD_TROLLEYS, "spread_m": CROWD_SPREAD_M}
+    )
+    camera = base.sensors.camera.model_copy(update={"enabled": False})
+    sensors = base.sensors.model_copy(update={"camera": camera})
+    name = scenario.replace("sim", "crowd")
+    return base.model_copy(update={"name": name, "actors": actors, "sensors": sensors})
+
+
+def ensure_crowd_recording(work: Path, scenario: str, duration: float | None) -> Path:
+    """The recording of a training scenario's crowd variant, simulated if it is not there yet."""
+    from rugslam.sim.scenario import scenario_yaml
+
+    crowd = crowd_scenario(scenario)
+    work.mkdir(parents=True, exist_ok=True)
+    source = work / f"{crowd.name}.yaml"
+    source.write_text(scenario_yaml(crowd))
+    return ensure_recording(work, crowd.name, duration, source)
+
+
+def ensure_recording(work: Path, scenario: str, duration: float | None, source: Path | None = None) -> Path:
+    """The recording folder of a scenario (or of a scenario YAML ``source``), simulated (niced) if missing."""
     out = work / scenario
     if not (out / "ground_truth" / "objects.csv").is_file():
-        cmd = [sys.executable, "-m", "rugslam.cli", "sim", scenario, "-o", str(out), "-q"]
+        what = str(source) if source is not None else scenario
+        cmd = [sys.executable, "-m", "rugslam.cli", "sim", what, "-o", str(out), "-q"]
         if duration is not None:
             cmd += ["--duration", str(duration)]
         subprocess.run(["nice", "-n", "10", *cmd], check=True)
     return out
 
 
-def cluster_dataset(recording: Path, cfg: DetectionConfig, every: int) -> tuple[np.ndarray, ...]:
-    """Features (C, F), labels (C,) and fitted boxes (C, 7) of every cluster of the sampled sweeps."""
+@dataclass
+class ClusterSet:
+    """Training clusters: geometric features, point sets in the box frame, labels, fitted boxes."""
+
+    x: np.ndarray  # (C, F) cluster_features
+    points: np.ndarray  # (C, P, 3) float32 cluster_point_sets
+    y: np.ndarray  # (C,) index into CLASS_NAMES
+    boxes: np.ndarray  # (C, 7) fitted boxes (before the class size prior)
+
+    @staticmethod
+    def concat(parts: list[ClusterSet]) -> ClusterSet:
+        fields = ("x", "points", "y", "boxes")
+        return ClusterSet(*(np.concatenate([getattr(p, f) for p in parts]) for f in fields))
+
+
+def cluster_dataset(
+    recording: Path, cfg: DetectionConfig, every: int, n_points: int, max_sweeps: int | None = None
+) -> ClusterSet:
+    """Every cluster the detector would classify (box side <= max_footprint_m) of the sampled
+    sweeps (of the first ``max_sweeps`` when given)."""
     ground = make_ground(cfg)
-    feats, labels, boxes = [], [], []
+    parts = []
     for s in iter_labelled_sweeps(recording, every):
+        if max_sweeps is not None and s.index >= max_sweeps:
+            break
         sweep = cluster_sweep(s.xyz, ground, cfg)
         cl = sweep.clusters
         if len(cl) == 0:
@@ -81,54 +136,114 @@ def cluster_dataset(recording: Path, cfg: DetectionConfig, every: int) -> tuple[
                 inst[first_point[c] : first_point[c] + cl.counts[c]] == actor[c]
             ]
             label[c] = _CLASS_INDEX.get(int(pts_sem[0]), CLUTTER)
-        feats.append(sweep.features(cfg.max_height_m))
-        labels.append(label)
-        boxes.append(cl.boxes)
-    return np.concatenate(feats), np.concatenate(labels), np.concatenate(boxes)
+        # the detector calls larger clusters clutter without asking: they teach the network nothing
+        small = np.flatnonzero(np.max(cl.boxes[:, 4:6], axis=1) <= cfg.max_footprint_m)
+        feats = sweep.features(cfg.max_height_m)[small]
+        parts.append(ClusterSet(feats, sweep.point_sets(small, n_points), label[small], cl.boxes[small]))
+    return ClusterSet.concat(parts)
 
 
-def train(x: np.ndarray, y: np.ndarray, minutes: float, seed: int, log) -> tuple[object, dict]:
-    """Train the MLP within ``minutes`` of CPU; returns the network and its normalisation.
+def cached_dataset(
+    recording: Path,
+    cfg: DetectionConfig,
+    every: int,
+    n_points: int,
+    cache: Path | None,
+    log,
+    max_sweeps: int | None = None,
+) -> ClusterSet:
+    """cluster_dataset of a recording, read from / written to ``cache`` (a folder) when given."""
+    upto = f"_first{max_sweeps}" if max_sweeps is not None else ""
+    path = cache / f"{recording.name}_every{every}_p{n_points}{upto}.npz" if cache else None
+    if path is not None and path.is_file():
+        d = np.load(path)
+        data = ClusterSet(d["x"], d["points"], d["y"], d["boxes"])
+    else:
+        data = cluster_dataset(recording, cfg, every, n_points, max_sweeps)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            np.savez(path, x=data.x, points=data.points, y=data.y, boxes=data.boxes)
+    log(f"{recording.name}: {len(data.y)} clusters, per class {np.bincount(data.y, minlength=3).tolist()}")
+    return data
 
-    Class weights are the square root of the balanced ones: rare actors still count, but a
-    sweep holds a hundred clutter clusters, so a false actor costs more than a missed one.
-    The learning rate decays (cosine) over the epochs the budget allows.
+
+def class_weights(y: np.ndarray, y_scene: np.ndarray):
+    """Per-class loss weights: the square roots of the balanced ones of ``y_scene``, the clusters
+    of the ordinary recordings (rare actors still count, but a sweep holds a hundred clutter
+    clusters, so a false actor costs more than a missed one), times the ratio of each class's
+    share there to its share in ``y``. The crowd variants hold many more actors per sweep than a
+    scene does; the ratio keeps the class prior the network learns that of the ordinary scenes,
+    so its scores mean the same with or without the crowd's extra examples."""
+    import torch
+
+    k = len(CLASS_NAMES)
+    scene = np.maximum(np.bincount(y_scene, minlength=k), 1).astype(float)
+    every = np.maximum(np.bincount(y, minlength=k), 1).astype(float)
+    balanced = np.sqrt(scene.sum() / scene / k)
+    prior_ratio = (scene / scene.sum()) / (every / every.sum())
+    return torch.tensor(balanced * prior_ratio, dtype=torch.float32)
+
+
+def train(
+    data: ClusterSet, scene_y: np.ndarray, kind: str, minutes: float, seed: int, log
+) -> tuple[object, dict]:
+    """Train the classifier (``kind`` mlp or pointnet) within ``minutes`` of CPU.
+
+    Class-weighted cross-entropy (class_weights, ``scene_y`` the labels of the ordinary
+    recordings' clusters), Adam, a cosine learning-rate decay over the
+    epochs the budget allows (measured on the first epoch). The point sets are flipped along
+    and across the box at random (a box's heading has no sign). A held-out tenth only reports.
     """
     import torch
 
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
+    x, y = data.x, data.y
     mean, std = x.mean(axis=0), x.std(axis=0)
     std = np.where(std > 1e-9, std, 1.0)
     xn = torch.tensor((x - mean) / std, dtype=torch.float32)
+    pts = torch.tensor(data.points)
     yt = torch.tensor(y, dtype=torch.int64)
-    counts = np.bincount(y, minlength=len(CLASS_NAMES)).astype(float)
-    weight = torch.tensor(
-        np.sqrt(counts.sum() / np.maximum(counts, 1) / len(CLASS_NAMES)), dtype=torch.float32
-    )
-    # a held-out tenth, only to report how training goes
     perm = rng.permutation(len(y))
     val, tr = perm[: len(y) // 10], perm[len(y) // 10 :]
-    net = build_network(x.shape[1])
+    sees_points = kind == "pointnet"
+    net = build_point_network(x.shape[1]) if sees_points else build_network(x.shape[1])
+
+    def forward(idx, flip: bool):
+        if not sees_points:
+            return net(xn[idx])
+        p = pts[idx]
+        if flip:  # per cluster, a random sign on the along- and across-box coordinates
+            sign = torch.ones(len(idx), 1, 3)
+            sign[:, 0, :2] = torch.tensor(rng.choice([-1.0, 1.0], size=(len(idx), 2)), dtype=torch.float32)
+            p = p * sign
+        return net(xn[idx], p)
+
     opt = torch.optim.Adam(net.parameters(), lr=2e-3, weight_decay=1e-4)
-    loss_fn = torch.nn.CrossEntropyLoss(weight=weight)
+    loss_fn = torch.nn.CrossEntropyLoss(weight=class_weights(y, scene_y))
     started, epoch, batch, max_epochs = time.process_time(), 0, 256, 200
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max_epochs)
-    while epoch < max_epochs and time.process_time() - started < minutes * 60:
+    planned = max_epochs
+    lr0 = 2e-3
+    while epoch < planned:
         net.train()
         order = torch.tensor(rng.permutation(tr))
         for k in range(0, len(order), batch):
             b = order[k : k + batch]
             opt.zero_grad()
-            loss = loss_fn(net(xn[b]), yt[b])
+            loss = loss_fn(forward(b, True), yt[b])
             loss.backward()
             opt.step()
-        sched.step()
         epoch += 1
-        if epoch % 25 == 0:
+        if epoch == 1:  # as many epochs as the budget allows, at this one's cost
+            per_epoch = time.process_time() - started
+            planned = int(np.clip(minutes * 60 / max(per_epoch, 1e-3), 1, max_epochs))
+            log(f"first epoch {per_epoch:.1f} CPU s: {planned} epochs planned")
+        for g in opt.param_groups:
+            g["lr"] = lr0 * 0.5 * (1 + np.cos(np.pi * epoch / planned))
+        if epoch % max(planned // 8, 1) == 0 or epoch == planned:
             net.eval()
             with torch.no_grad():
-                prob = torch.softmax(net(xn[val]), 1).numpy()
+                prob = torch.softmax(forward(torch.tensor(val), False), 1).numpy()
             log(f"epoch {epoch}: loss {loss.item():.4f}, held out: {held_out_report(prob, y[val])}")
     log(f"{epoch} epochs in {time.process_time() - started:.0f} CPU s")
     return net, {"mean": mean.tolist(), "std": std.tolist(), "epochs": epoch}
@@ -149,9 +264,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--work", default="out/det", help="folder of the recordings (simulated if missing)")
     parser.add_argument("--duration", type=float, default=30.0, help="s simulated per scenario (default 30)")
     parser.add_argument("--every", type=int, default=3, help="use every n-th sweep (default 3)")
+    parser.add_argument(
+        "--crowd", default=None, help="also train on the crowd variants, recorded in this folder"
+    )
+    parser.add_argument("--crowd-every", type=int, default=2, help="every n-th sweep of a crowd recording")
+    parser.add_argument(
+        "--crowd-duration", type=float, default=20.0, help="s of each crowd recording used (default 20)"
+    )
+    parser.add_argument(
+        "--kind", choices=("mlp", "pointnet"), default="mlp", help="features only, or points too"
+    )
+    parser.add_argument("--points", type=int, default=32, help="points per cluster the pointnet sees")
     parser.add_argument("--minutes", type=float, default=2.0, help="training budget, CPU min (default 2)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--cache", default=None, help="features .npz: read if present, else written")
+    parser.add_argument("--cache", default=None, help="folder of per-recording cluster .npz: read or written")
     parser.add_argument(
         "-o", "--output", default=str(DEFAULT_WEIGHTS), help="weights file (.pt; .json beside)"
     )
@@ -166,23 +292,23 @@ def main(argv: list[str] | None = None) -> int:
 
     cfg = DetectionConfig()
     work = Path(args.work)
+    cache = Path(args.cache) if args.cache else None
     started = time.process_time()
-    if args.cache and Path(args.cache).is_file():
-        data = np.load(args.cache)
-        x, y, boxes = data["x"], data["y"], data["boxes"]
-    else:
-        parts = []
-        for scenario in TRAIN_SCENARIOS:
-            recording = ensure_recording(work, scenario, args.duration)
-            f, y, b = cluster_dataset(recording, cfg, args.every)
-            per_class = np.bincount(y, minlength=len(CLASS_NAMES)).tolist()
-            log(f"{scenario}: {len(y)} clusters, per class {per_class}")
-            parts.append((f, y, b))
-        x, y, boxes = (np.concatenate([p[k] for p in parts]) for k in range(3))
-        if args.cache:
-            np.savez(args.cache, x=x, y=y, boxes=boxes)
+    parts = [
+        cached_dataset(ensure_recording(work, s, args.duration), cfg, args.every, args.points, cache, log)
+        for s in TRAIN_SCENARIOS
+    ]
+    if args.crowd:
+        for s in TRAIN_SCENARIOS:
+            recording = ensure_crowd_recording(Path(args.crowd), s, args.crowd_duration)
+            rate_hz = crowd_scenario(s).sensors.lidar.rate_hz  # a longer recording: its first part
+            first = int(round(args.crowd_duration * rate_hz))
+            parts.append(cached_dataset(recording, cfg, args.crowd_every, args.points, cache, log, first))
+    data = ClusterSet.concat(parts)
+    scene_y = np.concatenate([p.y for p in parts[: len(TRAIN_SCENARIOS)]])
     log(f"features: {time.process_time() - started:.0f} CPU s")
-    net, norm = train(x, y, args.minutes, args.seed, log)
+    net, norm = train(data, scene_y, args.kind, args.minutes, args.seed, log)
+    y, boxes = data.y, data.boxes
     # size priors: the true sizes (length >= width), from the scenarios' actor specs
     from rugslam.sim.scenario import load_scenario
 
@@ -196,12 +322,17 @@ def main(argv: list[str] | None = None) -> int:
         ),
     }
     meta = {
+        "kind": args.kind,
+        "n_points": args.points if args.kind == "pointnet" else 0,
+        "point_widths": list(POINT_WIDTHS) if args.kind == "pointnet" else [],
         "feature_names": list(FEATURE_NAMES),
         "class_names": list(CLASS_NAMES),
         "hidden": HIDDEN,
         **norm,
         "size_prior": {k: [float(v) for v in p] for k, p in prior.items()},
-        "trained_on": list(TRAIN_SCENARIOS),
+        "trained_on": [*TRAIN_SCENARIOS, *(f"crowd{s[3:]}" for s in TRAIN_SCENARIOS if args.crowd)],
+        "sweeps_every": {"training": args.every, "crowd": args.crowd_every if args.crowd else None},
+        "cpu_minutes": round((time.process_time() - started) / 60, 2),
         "clusters_per_class": np.bincount(y, minlength=len(CLASS_NAMES)).tolist(),
         "observed_box_median": {
             CLASS_NAMES[c]: np.median(boxes[y == c][:, 4:7], 0).round(3).tolist()

@@ -196,6 +196,33 @@ def cluster_features(
     )  # fmt: skip
 
 
+def cluster_point_sets(
+    xyz: np.ndarray,
+    height: np.ndarray,
+    order: np.ndarray,
+    clusters: Clusters,
+    which: np.ndarray,
+    n_points: int,
+) -> np.ndarray:
+    """(len(which), n_points, 3) float32 points of clusters ``which`` in their own box frame.
+
+    Columns: along the box's length and across it from the box centre (m), and height above
+    the ground surface (m). Each cluster gives ``n_points`` of its points evenly spaced in its
+    scan order (a larger cluster is thinned; a smaller one repeats its points, which leaves a
+    max-pool over the points unchanged): deterministic, and no loop over clusters.
+    """
+    which = np.asarray(which, np.int64)
+    if len(which) == 0:
+        return np.zeros((0, n_points, 3), np.float32)
+    starts = np.concatenate([[0], np.cumsum(clusters.counts)[:-1]])[which]
+    counts = clusters.counts[which]
+    pick = order[starts[:, None] + (np.arange(n_points)[None, :] * counts[:, None]) // n_points]
+    b = clusters.boxes[which]
+    c, s = np.cos(b[:, 3])[:, None], np.sin(b[:, 3])[:, None]
+    dx, dy = xyz[pick, 0] - b[:, 0:1], xyz[pick, 1] - b[:, 1:2]
+    return np.stack([dx * c + dy * s, dy * c - dx * s, height[pick]], axis=-1).astype(np.float32)
+
+
 #: Names of the feature columns (the classifier's JSON records them).
 FEATURE_NAMES = (
     "length_m", "width_m", "height_m", "range_m", "log_points", "log_points_range2",

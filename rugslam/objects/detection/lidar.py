@@ -20,7 +20,7 @@ import numpy as np
 
 from rugslam.config import DetectionConfig
 from rugslam.objects.detection.classifier import CLASS_NAMES, ClusterClassifier, load_classifier
-from rugslam.objects.detection.clusters import Clusters, cluster_features, cluster_points
+from rugslam.objects.detection.clusters import Clusters, cluster_features, cluster_point_sets, cluster_points
 from rugslam.objects.detection.ground import LocalGround, PatchworkGround, make_ground
 from rugslam.types import OTHER_CLASS_ID, Box3D, Detection, SemanticClass
 
@@ -102,7 +102,9 @@ class LidarDetector:
         # clusters larger than any actor are clutter without asking (many of a forest's clusters)
         small = np.max(clusters.boxes[:, 4:6], axis=1, initial=0.0) <= self.cfg.max_footprint_m
         if np.any(small):
-            probs[small] = self.classifier.predict_proba(sweep.features(self.cfg.max_height_m)[small])
+            which, clf = np.flatnonzero(small), self.classifier
+            points = sweep.point_sets(which, clf.n_points) if clf.needs_points else None
+            probs[small] = self.classifier.predict_proba(sweep.features(self.cfg.max_height_m)[small], points)
         boxes = clusters.boxes.copy()
         cls = np.argmax(probs, axis=1)
         for c, name in enumerate(CLASS_NAMES):
@@ -125,6 +127,10 @@ class ClusteredSweep:
 
     def features(self, max_height_m: float) -> np.ndarray:
         return cluster_features(self.xyz, self.height, self.order, self.clusters, max_height_m)
+
+    def point_sets(self, which: np.ndarray, n_points: int) -> np.ndarray:
+        """(len(which), n_points, 3) points of clusters ``which`` in their box frame (cluster_point_sets)."""
+        return cluster_point_sets(self.xyz, self.height, self.order, self.clusters, which, n_points)
 
     def point_labels(self) -> np.ndarray:
         """(n_points,) cluster of each input point, -1 = none."""
