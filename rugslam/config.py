@@ -648,6 +648,17 @@ class DetectionConfig(Section):
     max_footprint_m: float = Field(
         4.0, gt=0, description="m, clusters with a longer box side are static clutter without classifying"
     )
+    merge_splits: bool = Field(
+        False,
+        description="rejoin pairs of clusters (a trolley's basket and handle, a far person cut between "
+        "beams) whose union the classifier calls an actor more surely than either part",
+    )
+    merge_max_distance_m: float = Field(
+        1.2, gt=0, description="m, greatest bird's-eye distance of two box centres for a merge"
+    )
+    merge_max_size_m: tuple[float, float, float] = Field(
+        (1.5, 1.0, 2.1), description="m, largest length, width, height of a merged cluster's box"
+    )
     weights: str | None = Field(
         None, description="cluster classifier weights (.pt beside its .json); null = the shipped ones"
     )

@@ -236,6 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--weights", default=None, help="classifier weights (default: the shipped ones)")
     parser.add_argument("--context", action="store_true", help="also score with the scene's memory")
     parser.add_argument("--config", default=None, help="YAML overrides; its detection section is used")
+    parser.add_argument(
+        "--merge-splits", action="store_true", help="detection.merge_splits on (rejoin split clusters)"
+    )
     args = parser.parse_args(argv)
 
     import torch
@@ -248,6 +251,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_config(args.config).detection
     if args.weights:
         cfg = cfg.model_copy(update={"weights": args.weights})
+    if args.merge_splits:
+        cfg = cfg.model_copy(update={"merge_splits": True})
     results = {}
     for scen in args.scenarios:
         recording = ensure_recording(Path(args.work), scen, args.duration)

@@ -476,6 +476,12 @@ detection:
   min_points: 5
   # m, clusters with a longer box side are static clutter without classifying
   max_footprint_m: 4.0
+  # rejoin pairs of clusters (a trolley's basket and handle, a far person cut between beams) whose union the classifier calls an actor more surely than either part
+  merge_splits: false
+  # m, greatest bird's-eye distance of two box centres for a merge
+  merge_max_distance_m: 1.2
+  # m, largest length, width, height of a merged cluster's box
+  merge_max_size_m: [1.5, 1.0, 2.1]
   # cluster classifier weights (.pt beside its .json); null = the shipped ones
   weights: null
   # unitless (0..1), least classifier probability of a reported detection

@@ -129,16 +129,23 @@ def cluster_points(
     labels = relabel[comp] if len(comp) else comp
     order = np.flatnonzero(labels >= 0)
     order = order[np.argsort(labels[order], kind="stable")]
-    counts = counts[big]
-    if len(big) == 0:
-        return Clusters(labels, np.zeros((0, 7)), counts, np.zeros(0)), order
+    return clusters_of(xyz, height, labels, order, counts[big]), order
+
+
+def clusters_of(
+    xyz: np.ndarray, height: np.ndarray, labels: np.ndarray, order: np.ndarray, counts: np.ndarray
+) -> Clusters:
+    """The Clusters (boxes, ground heights) of points ``xyz[order]`` taken in runs of ``counts``."""
+    counts = np.asarray(counts, np.int64)
+    if len(counts) == 0:
+        return Clusters(labels, np.zeros((0, 7)), counts, np.zeros(0))
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     sorted_xyz = xyz[order]
     base = sorted_xyz[:, 2] - height[order]
     # median ground under the cluster, robust to a few points over a ditch edge
     ground_z = _segment_median(base, starts, counts)
     boxes = fit_boxes(sorted_xyz, starts, ground_z)
-    return Clusters(labels, boxes, counts, ground_z), order
+    return Clusters(labels, boxes, counts, ground_z)
 
 
 def _segment_median(values: np.ndarray, starts: np.ndarray, counts: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ from rugslam.config import DetectionConfig
 from rugslam.objects.detection.classifier import CLASS_NAMES, ClusterClassifier, load_classifier
 from rugslam.objects.detection.clusters import Clusters, cluster_features, cluster_point_sets, cluster_points
 from rugslam.objects.detection.ground import LocalGround, PatchworkGround, make_ground
+from rugslam.objects.detection.merge import merge_split_clusters
 from rugslam.types import OTHER_CLASS_ID, Box3D, Detection, SemanticClass
 
 #: Detector class name of each output class id (the CSV's ``class`` column).
@@ -102,16 +103,36 @@ class LidarDetector:
         # clusters larger than any actor are clutter without asking (many of a forest's clusters)
         small = np.max(clusters.boxes[:, 4:6], axis=1, initial=0.0) <= self.cfg.max_footprint_m
         if np.any(small):
-            which, clf = np.flatnonzero(small), self.classifier
-            points = sweep.point_sets(which, clf.n_points) if clf.needs_points else None
-            probs[small] = self.classifier.predict_proba(sweep.features(self.cfg.max_height_m)[small], points)
-        boxes = clusters.boxes.copy()
+            probs[small] = self._classify(sweep, sweep.order, clusters, np.flatnonzero(small))
+        boxes, counts, labels = clusters.boxes, clusters.counts, clusters.labels
+        if self.cfg.merge_splits:
+            merged = merge_split_clusters(
+                sweep.xyz, sweep.height, sweep.order, clusters, probs,
+                lambda order, hyp, which: self._classify(sweep, order, hyp, which),
+                [CLASS_NAMES.index(n) for n in _SEMANTIC], self.cfg.min_score,
+                self.cfg.merge_max_distance_m, self.cfg.merge_max_size_m,
+            )  # fmt: skip
+            boxes, probs, counts, labels = merged.boxes, merged.probs, merged.counts, merged.labels
+        boxes = boxes.copy()
         cls = np.argmax(probs, axis=1)
         for c, name in enumerate(CLASS_NAMES):
             prior = self.classifier.size_prior.get(name)
             if prior is not None and name in _SEMANTIC:
                 boxes[cls == c] = complete_boxes(boxes[cls == c], prior)
-        return SweepClusters(boxes, probs, clusters.counts, sweep.point_labels())
+        point_labels = np.full(sweep.n_points, -1, np.int64)
+        point_labels[sweep.index] = labels
+        return SweepClusters(boxes, probs, counts, point_labels)
+
+    def _classify(self, sweep: ClusteredSweep, order: np.ndarray, clusters: Clusters, which: np.ndarray):
+        """(len(which), K) probabilities of clusters ``which``, their points ``sweep.xyz[order]`` in runs."""
+        clf = self.classifier
+        feats = cluster_features(sweep.xyz, sweep.height, order, clusters, self.cfg.max_height_m)[which]
+        points = (
+            cluster_point_sets(sweep.xyz, sweep.height, order, clusters, which, clf.n_points)
+            if clf.needs_points
+            else None
+        )
+        return clf.predict_proba(feats, points)
 
 
 @dataclass
