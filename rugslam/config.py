@@ -659,11 +659,20 @@ class DetectionConfig(Section):
     merge_max_size_m: tuple[float, float, float] = Field(
         (1.5, 1.0, 2.1), description="m, largest length, width, height of a merged cluster's box"
     )
-    weights: str | None = Field(
-        None, description="cluster classifier weights (.pt beside its .json); null = the shipped ones"
+    classifier: Literal["mlp", "pointnet"] = Field(
+        "mlp",
+        description="shipped cluster classifier: an MLP on 29 geometric features, or a PointNet-style "
+        "network that also sees each cluster's points (trained with the crowd variants)",
     )
-    min_score: float = Field(
-        0.5, ge=0, le=1, description="unitless (0..1), least classifier probability of a reported detection"
+    weights: str | None = Field(
+        None, description="cluster classifier weights (.pt beside its .json); null = the shipped `classifier`"
+    )
+    min_score: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="unitless (0..1), least classifier probability of a reported detection; null = the "
+        "weights' own (their JSON's min_score, chosen on a held-out training scenario; 0.5 if none)",
     )
     other_min_points: int = Field(
         10, ge=1, description="points an unknown moving cluster needs to be reported as 'other' (count)"

@@ -16,6 +16,7 @@ from rugslam.io.weights import save_weights
 from rugslam.objects.detection.classifier import (
     CLASS_NAMES,
     DEFAULT_WEIGHTS,
+    SHIPPED_WEIGHTS,
     ClassifierWeightsError,
     build_network,
     build_point_network,
@@ -50,6 +51,14 @@ def test_shipped_weights_load():
     assert set(clf.size_prior) == {"person", "trolley"}
     probs = clf.predict_proba(np.zeros((2, len(clf.mean))))
     assert probs.shape == (2, 3) and np.allclose(probs.sum(axis=1), 1.0)
+
+
+def test_shipped_point_set_weights_load():
+    clf = load_classifier(SHIPPED_WEIGHTS["pointnet"])
+    assert clf.needs_points and clf.n_points >= 8 and 0.0 <= clf.min_score <= 1.0
+    assert SHIPPED_WEIGHTS["pointnet"].stat().st_size < 300_000
+    det = LidarDetector(DetectionConfig(classifier="pointnet"))
+    assert det.classifier.needs_points
 
 
 def test_a_simulated_person_is_detected_as_a_person(recording, detector):
@@ -120,9 +129,9 @@ def test_rugslam_detect_with_corrupt_weights_exits_2_before_reading(recording, t
     assert not (tmp_path / "o" / "detections_lidar.csv").exists()
 
 
-def _point_weights(tmp_path, net, kind="pointnet"):
+def _point_weights(tmp_path, net, kind="pointnet", **extra):
     meta = json.loads(meta_path(DEFAULT_WEIGHTS).read_text())
-    meta.update(kind=kind, n_points=8, mean=[0.0] * N_FEATURES, std=[1.0] * N_FEATURES)
+    meta.update(kind=kind, n_points=8, mean=[0.0] * N_FEATURES, std=[1.0] * N_FEATURES, **extra)
     path = tmp_path / f"{kind}.pt"
     save_weights(net, meta, path)
     return path
@@ -145,6 +154,13 @@ def test_point_set_classifier_in_numpy_matches_its_torch_network(tmp_path):
     assert np.allclose(clf.predict_proba(feats, np.concatenate([pts, pts], axis=1)), got, atol=1e-6)
     with pytest.raises(ValueError, match="points"):
         clf.predict_proba(feats)
+    # the operating score: the weights' own unless the config names one; out of 0..1 is refused
+    assert clf.min_score == 0.5 and load_classifier(DEFAULT_WEIGHTS).min_score == 0.5
+    tuned = _point_weights(tmp_path, net, min_score=0.8)
+    assert LidarDetector(DetectionConfig(weights=str(tuned))).min_score == 0.8
+    assert LidarDetector(DetectionConfig(weights=str(tuned), min_score=0.6)).min_score == 0.6
+    with pytest.raises(ClassifierWeightsError, match="min_score"):
+        load_classifier(_point_weights(tmp_path, net, min_score=1.5))
     # the JSON says pointnet but the tensors are a features-only MLP: one clear error
     with pytest.raises(ClassifierWeightsError, match="tensor shapes|unexpected tensors"):
         load_classifier(_point_weights(tmp_path, build_network(N_FEATURES)))

@@ -47,7 +47,7 @@ TEST_SCENARIOS = ("sim00", "sim01", "sim02")
 CLASSES = {"person": int(SemanticClass.PERSON), "trolley": int(SemanticClass.TROLLEY)}
 CRITERIA = ("bev:0.5", "iou:0.25")
 MIN_POINTS, MAX_RANGE_M, STEEP_DEG = 5, 40.0, 20.0
-#: Scores below this are dropped before AP (the curve's tail); FP/sweep uses cfg.min_score.
+#: Scores below this are dropped before AP (the curve's tail); FP/sweep uses the detector's min_score.
 AP_MIN_SCORE = 0.05
 #: A stricter reporting threshold, for the false positives and recall it trades.
 STRICT_SCORE = 0.9
@@ -103,6 +103,12 @@ class ClassScores:
 
     def summary(self, sweeps: int, min_score: float, suffix: str) -> dict:
         out = {f"fp_per_sweep{suffix}": self.false_pos[min_score] / max(sweeps, 1)}
+        # every threshold asked for: false positives a sweep and recall @0.5 m of each class
+        out[f"by_threshold{suffix}"] = {
+            str(t): {"fp_per_sweep": n / max(sweeps, 1)}
+            | {name: self.scores[(name, "bev:0.5")].recall(t) for name in CLASSES}
+            for t, n in self.false_pos.items()
+        }
         out[f"fp_per_sweep_strict{suffix}"] = self.false_pos[STRICT_SCORE] / max(sweeps, 1)
         for (name, crit), sc in self.scores.items():
             out[f"{name} {crit}{suffix}"] = {
@@ -115,7 +121,12 @@ class ClassScores:
 
 
 def bench_scenario(
-    recording: Path, cfg: DetectionConfig, ground_every: int, log, context: bool = False
+    recording: Path,
+    cfg: DetectionConfig,
+    ground_every: int,
+    log,
+    context: bool = False,
+    thresholds: tuple[float, ...] = (),
 ) -> dict:
     detector = LidarDetector(cfg)
     ctx = ContextDetector(cfg, detector) if context else None
@@ -126,7 +137,8 @@ def bench_scenario(
         log(f"Patchwork++ left out: {exc}")
     truth = read_truth(recording / "ground_truth")
     terrain = RecordingTerrain(recording)
-    thresholds = sorted({cfg.min_score, STRICT_SCORE})
+    min_score = detector.min_score  # the config's, else the weights' own
+    thresholds = sorted({min_score, STRICT_SCORE, *thresholds})
     plain, with_ctx = ClassScores(thresholds), ClassScores(thresholds)
     ground_scores = {k: GroundScore() for k in grounds}
     cpu_ms, wall_ms, ctx_ms, sweeps = [], [], [], 0
@@ -160,11 +172,11 @@ def bench_scenario(
                 ground_scores[name].add(pred, is_ground, slope > STEEP_DEG)
         if sweeps % 100 == 0:
             log(f"{recording.name}: {sweeps} sweeps")
-    out = {"sweeps": sweeps, **plain.summary(sweeps, cfg.min_score, "")}
+    out = {"sweeps": sweeps, "min_score": min_score, **plain.summary(sweeps, min_score, "")}
     out["cpu_ms_median"], out["cpu_ms_mean"] = float(np.median(cpu_ms)), float(np.mean(cpu_ms))
     out["wall_ms_median"] = float(np.median(wall_ms))
     if ctx is not None:
-        out.update(with_ctx.summary(sweeps, cfg.min_score, " context"))
+        out.update(with_ctx.summary(sweeps, min_score, " context"))
         out["context_cpu_ms_median"] = float(np.median(ctx_ms))
         out["context_cpu_ms_mean"] = float(np.mean(ctx_ms))
         out["other_per_sweep"] = others / max(sweeps, 1)
@@ -174,6 +186,37 @@ def bench_scenario(
         out[f"ground {name}"] = {"precision": p, "recall": r, "steep_precision": ps, "steep_recall": rs,
                                  "cpu_ms": 1000 * float(np.median(g.cpu_s))}  # fmt: skip
     return out
+
+
+def detection_moda(r: dict, threshold: str, suffix: str) -> float:
+    """1 - (misses + false positives) / must-find actors, both classes, at a score threshold:
+    what a frame adds to MOTA's errors before tracking (the operating score maximises it)."""
+    t = r[f"by_threshold{suffix}"][threshold]
+    positives = sum(r[f"{name} bev:0.5{suffix}"]["positives"] for name in CLASSES)
+    misses = sum(r[f"{name} bev:0.5{suffix}"]["positives"] * (1 - t[name]) for name in CLASSES)
+    return 1.0 - (misses + t["fp_per_sweep"] * r["sweeps"]) / max(positives, 1)
+
+
+def threshold_table(results: dict[str, dict]) -> list[str]:
+    """Per scenario and score threshold: false positives a sweep, recall per class, detection MODA."""
+    lines = []
+    for suffix in ("", " context"):
+        rows = [(scen, r) for scen, r in results.items() if f"by_threshold{suffix}" in r]
+        if not rows or len(rows[0][1][f"by_threshold{suffix}"]) <= 2:
+            continue
+        lines += [
+            "",
+            f"| scenario | score{suffix} | FP/sweep | person recall @0.5 m | trolley recall @0.5 m "
+            "| detection MODA |",
+            "|---|---|---|---|---|---|",
+        ]
+        for scen, r in rows:
+            for t, v in r[f"by_threshold{suffix}"].items():
+                lines.append(
+                    f"| {scen} | {t} | {v['fp_per_sweep']:.3f} | {v['person']:.3f} | {v['trolley']:.3f} "
+                    f"| {detection_moda(r, t, suffix):.3f} |"
+                )
+    return lines
 
 
 def tables(results: dict[str, dict]) -> str:
@@ -207,6 +250,7 @@ def tables(results: dict[str, dict]) -> str:
                 f"| {scen} | {r['context_cpu_ms_median']:.1f}, {r['context_cpu_ms_mean']:.1f} "
                 f"| {r['other_per_sweep']:.3f} | {r['other_on_actor_share']:.2f} |"
             )
+    lines += threshold_table(results)
     lines += [
         "",
         "| scenario | ground method | precision | recall | precision > 20 deg | recall > 20 deg | CPU ms |",
@@ -234,8 +278,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ground-every", type=int, default=10, help="score the ground on every n-th sweep")
     parser.add_argument("--json", default=None, help="write the numbers as JSON here")
     parser.add_argument("--weights", default=None, help="classifier weights (default: the shipped ones)")
+    parser.add_argument(
+        "--classifier", choices=("mlp", "pointnet"), default=None, help="the shipped classifier to use"
+    )
     parser.add_argument("--context", action="store_true", help="also score with the scene's memory")
     parser.add_argument("--config", default=None, help="YAML overrides; its detection section is used")
+    parser.add_argument(
+        "--thresholds", type=float, nargs="*", default=[],
+        help="also report false positives a sweep and recall at these scores (the JSON's by_threshold)",
+    )  # fmt: skip
     parser.add_argument(
         "--merge-splits", action="store_true", help="detection.merge_splits on (rejoin split clusters)"
     )
@@ -251,12 +302,16 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_config(args.config).detection
     if args.weights:
         cfg = cfg.model_copy(update={"weights": args.weights})
+    if args.classifier:
+        cfg = cfg.model_copy(update={"classifier": args.classifier})
     if args.merge_splits:
         cfg = cfg.model_copy(update={"merge_splits": True})
     results = {}
     for scen in args.scenarios:
         recording = ensure_recording(Path(args.work), scen, args.duration)
-        results[scen] = bench_scenario(recording, cfg, args.ground_every, log, args.context)
+        results[scen] = bench_scenario(
+            recording, cfg, args.ground_every, log, args.context, tuple(args.thresholds)
+        )
         log(json.dumps(results[scen]))
     print(tables(results))
     if args.json:

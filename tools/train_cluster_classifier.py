@@ -185,13 +185,20 @@ def class_weights(y: np.ndarray, y_scene: np.ndarray):
 
 
 def train(
-    data: ClusterSet, scene_y: np.ndarray, kind: str, minutes: float, seed: int, log
+    data: ClusterSet,
+    scene_y: np.ndarray,
+    kind: str,
+    minutes: float,
+    seed: int,
+    log,
+    epochs: int | None = None,
 ) -> tuple[object, dict]:
     """Train the classifier (``kind`` mlp or pointnet) within ``minutes`` of CPU.
 
     Class-weighted cross-entropy (class_weights, ``scene_y`` the labels of the ordinary
     recordings' clusters), Adam, a cosine learning-rate decay over the
-    epochs the budget allows (measured on the first epoch). The point sets are flipped along
+    epochs the budget allows (measured on the first epoch), or over ``epochs`` when given (the
+    JSON records the count, so a run can be repeated exactly). The point sets are flipped along
     and across the box at random (a box's heading has no sign). A held-out tenth only reports.
     """
     import torch
@@ -222,7 +229,7 @@ def train(
     opt = torch.optim.Adam(net.parameters(), lr=2e-3, weight_decay=1e-4)
     loss_fn = torch.nn.CrossEntropyLoss(weight=class_weights(y, scene_y))
     started, epoch, batch, max_epochs = time.process_time(), 0, 256, 200
-    planned = max_epochs
+    planned = epochs if epochs is not None else max_epochs
     lr0 = 2e-3
     while epoch < planned:
         net.train()
@@ -234,7 +241,7 @@ def train(
             loss.backward()
             opt.step()
         epoch += 1
-        if epoch == 1:  # as many epochs as the budget allows, at this one's cost
+        if epoch == 1 and epochs is None:  # as many epochs as the budget allows, at this one's cost
             per_epoch = time.process_time() - started
             planned = int(np.clip(minutes * 60 / max(per_epoch, 1e-3), 1, max_epochs))
             log(f"first epoch {per_epoch:.1f} CPU s: {planned} epochs planned")
@@ -277,6 +284,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--points", type=int, default=32, help="points per cluster the pointnet sees")
     parser.add_argument("--minutes", type=float, default=2.0, help="training budget, CPU min (default 2)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--epochs", type=int, default=None, help="train this many epochs (not --minutes)")
+    parser.add_argument(
+        "--min-score", type=float, default=None,
+        help="operating score to record in the JSON (chosen on a held-out scenario: bench_detection "
+        "--thresholds); detection.min_score null uses it",
+    )  # fmt: skip
+    parser.add_argument(
+        "--hold-out", default=None, choices=TRAIN_SCENARIOS,
+        help="leave this training scenario (and its crowd variant) out, to choose settings on it",
+    )  # fmt: skip
     parser.add_argument("--cache", default=None, help="folder of per-recording cluster .npz: read or written")
     parser.add_argument(
         "-o", "--output", default=str(DEFAULT_WEIGHTS), help="weights file (.pt; .json beside)"
@@ -294,20 +311,21 @@ def main(argv: list[str] | None = None) -> int:
     work = Path(args.work)
     cache = Path(args.cache) if args.cache else None
     started = time.process_time()
+    scenarios = [s for s in TRAIN_SCENARIOS if s != args.hold_out]
     parts = [
         cached_dataset(ensure_recording(work, s, args.duration), cfg, args.every, args.points, cache, log)
-        for s in TRAIN_SCENARIOS
+        for s in scenarios
     ]
     if args.crowd:
-        for s in TRAIN_SCENARIOS:
+        for s in scenarios:
             recording = ensure_crowd_recording(Path(args.crowd), s, args.crowd_duration)
             rate_hz = crowd_scenario(s).sensors.lidar.rate_hz  # a longer recording: its first part
             first = int(round(args.crowd_duration * rate_hz))
             parts.append(cached_dataset(recording, cfg, args.crowd_every, args.points, cache, log, first))
     data = ClusterSet.concat(parts)
-    scene_y = np.concatenate([p.y for p in parts[: len(TRAIN_SCENARIOS)]])
+    scene_y = np.concatenate([p.y for p in parts[: len(scenarios)]])
     log(f"features: {time.process_time() - started:.0f} CPU s")
-    net, norm = train(data, scene_y, args.kind, args.minutes, args.seed, log)
+    net, norm = train(data, scene_y, args.kind, args.minutes, args.seed, log, args.epochs)
     y, boxes = data.y, data.boxes
     # size priors: the true sizes (length >= width), from the scenarios' actor specs
     from rugslam.sim.scenario import load_scenario
@@ -323,6 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     meta = {
         "kind": args.kind,
+        **({"min_score": args.min_score} if args.min_score is not None else {}),
         "n_points": args.points if args.kind == "pointnet" else 0,
         "point_widths": list(POINT_WIDTHS) if args.kind == "pointnet" else [],
         "feature_names": list(FEATURE_NAMES),
@@ -330,7 +349,7 @@ def main(argv: list[str] | None = None) -> int:
         "hidden": HIDDEN,
         **norm,
         "size_prior": {k: [float(v) for v in p] for k, p in prior.items()},
-        "trained_on": [*TRAIN_SCENARIOS, *(f"crowd{s[3:]}" for s in TRAIN_SCENARIOS if args.crowd)],
+        "trained_on": [*scenarios, *(f"crowd{s[3:]}" for s in scenarios if args.crowd)],
         "sweeps_every": {"training": args.every, "crowd": args.crowd_every if args.crowd else None},
         "cpu_minutes": round((time.process_time() - started) / 60, 2),
         "clusters_per_class": np.bincount(y, minlength=len(CLASS_NAMES)).tolist(),

@@ -482,10 +482,12 @@ detection:
   merge_max_distance_m: 1.2
   # m, largest length, width, height of a merged cluster's box
   merge_max_size_m: [1.5, 1.0, 2.1]
-  # cluster classifier weights (.pt beside its .json); null = the shipped ones
+  # shipped cluster classifier: an MLP on 29 geometric features, or a PointNet-style network that also sees each cluster's points (trained with the crowd variants)
+  classifier: mlp
+  # cluster classifier weights (.pt beside its .json); null = the shipped `classifier`
   weights: null
-  # unitless (0..1), least classifier probability of a reported detection
-  min_score: 0.5
+  # unitless (0..1), least classifier probability of a reported detection; null = the weights' own (their JSON's min_score, chosen on a held-out training scenario; 0.5 if none)
+  min_score: null
   # points an unknown moving cluster needs to be reported as 'other' (count)
   other_min_points: 10
   # past sweeps' evidence per cluster: static (not an actor) or moved (class 'other')

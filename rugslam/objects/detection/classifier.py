@@ -28,6 +28,10 @@ from rugslam.objects.detection.clusters import FEATURE_NAMES
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 DEFAULT_WEIGHTS = WEIGHTS_DIR / "cluster_classifier.pt"
+#: The shipped weights of each ``detection.classifier`` kind.
+SHIPPED_WEIGHTS = {"mlp": DEFAULT_WEIGHTS, "pointnet": WEIGHTS_DIR / "cluster_pointnet.pt"}
+#: Operating score of weights whose JSON names none (0..1).
+DEFAULT_MIN_SCORE = 0.5
 #: Output classes, in the network's output order.
 CLASS_NAMES = ("person", "trolley", "clutter")
 HIDDEN = 64
@@ -101,6 +105,9 @@ class ClusterClassifier:
     #: the shared per-point MLP (float32, ReLU after each layer); empty: features only
     point_layers: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
     n_points: int = 0  # points per cluster the point MLP sees (cluster_point_sets)
+    #: least probability of a reported detection these weights were tuned for (0..1), used
+    #: where ``detection.min_score`` is null; chosen on a held-out training scenario
+    min_score: float = DEFAULT_MIN_SCORE
 
     @property
     def needs_points(self) -> bool:
@@ -142,6 +149,7 @@ def load_classifier(path: str | Path | None = None) -> ClusterClassifier:
         mean, std = np.asarray(meta["mean"], float), np.asarray(meta["std"], float)
         classes = tuple(meta["class_names"])
         prior = {k: np.asarray(v, float) for k, v in meta["size_prior"].items()}
+        min_score = float(meta.get("min_score", DEFAULT_MIN_SCORE))
     except (ValueError, KeyError, TypeError) as exc:
         raise ClassifierWeightsError(f"{meta_file}: malformed ({type(exc).__name__}: {exc})") from None
     if names != FEATURE_NAMES or classes != CLASS_NAMES:
@@ -172,6 +180,8 @@ def load_classifier(path: str | Path | None = None) -> ClusterClassifier:
         raise ClassifierWeightsError(
             f"{path}: tensor shapes do not fit {len(names)} features and {len(classes)} classes"
         )
+    if not 0.0 <= min_score <= 1.0:
+        raise ClassifierWeightsError(f"{meta_file}: min_score {min_score} is not in 0..1")
     return ClusterClassifier(
-        layers, mean, np.where(std > 0, std, 1.0), classes, prior, point_layers, n_points
+        layers, mean, np.where(std > 0, std, 1.0), classes, prior, point_layers, n_points, min_score
     )

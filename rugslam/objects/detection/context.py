@@ -291,5 +291,5 @@ class ContextDetector:
     def detect(self, xyz: np.ndarray, stamp_ns: int, T_map_lidar: np.ndarray) -> list[Detection]:
         """Person, trolley and ``other`` detections (boxes in the lidar frame) of one sweep."""
         r = self.classify(xyz, stamp_ns, T_map_lidar)
-        found = detections_of(r.found, stamp_ns, self.cfg.min_score)
+        found = detections_of(r.found, stamp_ns, self.detector.min_score)
         return found + other_detections(stamp_ns, r.found, r.moved, self.cfg.other_min_points)

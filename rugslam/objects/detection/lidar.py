@@ -19,7 +19,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from rugslam.config import DetectionConfig
-from rugslam.objects.detection.classifier import CLASS_NAMES, ClusterClassifier, load_classifier
+from rugslam.objects.detection.classifier import (
+    CLASS_NAMES,
+    SHIPPED_WEIGHTS,
+    ClusterClassifier,
+    load_classifier,
+)
 from rugslam.objects.detection.clusters import Clusters, cluster_features, cluster_point_sets, cluster_points
 from rugslam.objects.detection.ground import LocalGround, PatchworkGround, make_ground
 from rugslam.objects.detection.merge import merge_split_clusters
@@ -86,12 +91,16 @@ class LidarDetector:
     ) -> None:
         self.cfg = cfg or DetectionConfig()
         self.ground = make_ground(self.cfg)
-        self.classifier = classifier or load_classifier(self.cfg.weights)
+        self.classifier = classifier or load_classifier(
+            self.cfg.weights if self.cfg.weights is not None else SHIPPED_WEIGHTS[self.cfg.classifier]
+        )
+        #: least probability of a reported detection: the config's, else the weights' own
+        self.min_score = self.cfg.min_score if self.cfg.min_score is not None else self.classifier.min_score
 
     def detect(self, xyz: np.ndarray, stamp_ns: int) -> list[Detection]:
         """Detections of points (N, 3) m in the lidar frame of the sweep starting at ``stamp_ns``."""
         found = self.detect_clusters(xyz)
-        return detections_of(found, stamp_ns, self.cfg.min_score)
+        return detections_of(found, stamp_ns, self.min_score)
 
     def detect_clusters(self, xyz: np.ndarray) -> SweepClusters:
         """Every cluster of a sweep: boxes, class probabilities, point counts and point labels."""
@@ -109,7 +118,7 @@ class LidarDetector:
             merged = merge_split_clusters(
                 sweep.xyz, sweep.height, sweep.order, clusters, probs,
                 lambda order, hyp, which: self._classify(sweep, order, hyp, which),
-                [CLASS_NAMES.index(n) for n in _SEMANTIC], self.cfg.min_score,
+                [CLASS_NAMES.index(n) for n in _SEMANTIC], self.min_score,
                 self.cfg.merge_max_distance_m, self.cfg.merge_max_size_m,
             )  # fmt: skip
             boxes, probs, counts, labels = merged.boxes, merged.probs, merged.counts, merged.labels
