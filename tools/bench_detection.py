@@ -188,6 +188,27 @@ def bench_scenario(
     return out
 
 
+def cpu_side_by_side(recording: Path, cfg: DetectionConfig, sweeps: int) -> dict[str, float]:
+    """Median CPU ms per sweep of each shipped classifier's detector (and pointnet with merging),
+    interleaved sweep by sweep so that the shared machine's load weighs on all alike."""
+    variants = {
+        "mlp": LidarDetector(cfg.model_copy(update={"classifier": "mlp", "weights": None})),
+        "pointnet": LidarDetector(cfg.model_copy(update={"classifier": "pointnet", "weights": None})),
+        "pointnet + merge_splits": LidarDetector(
+            cfg.model_copy(update={"classifier": "pointnet", "weights": None, "merge_splits": True})
+        ),
+    }
+    ms: dict[str, list[float]] = {k: [] for k in variants}
+    for n, s in enumerate(iter_labelled_sweeps(recording)):
+        if n >= sweeps:
+            break
+        for name, det in variants.items():
+            t0 = time.process_time()
+            det.detect_clusters(s.xyz)
+            ms[name].append(1000 * (time.process_time() - t0))
+    return {k: float(np.median(v)) for k, v in ms.items()}
+
+
 def detection_moda(r: dict, threshold: str, suffix: str) -> float:
     """1 - (misses + false positives) / must-find actors, both classes, at a score threshold:
     what a frame adds to MOTA's errors before tracking (the operating score maximises it)."""
@@ -288,6 +309,10 @@ def main(argv: list[str] | None = None) -> int:
         help="also report false positives a sweep and recall at these scores (the JSON's by_threshold)",
     )  # fmt: skip
     parser.add_argument(
+        "--cpu-side-by-side", type=int, default=0, metavar="SWEEPS",
+        help="only time the shipped classifiers' detectors, interleaved, on this many sweeps each",
+    )  # fmt: skip
+    parser.add_argument(
         "--merge-splits", action="store_true", help="detection.merge_splits on (rejoin split clusters)"
     )
     args = parser.parse_args(argv)
@@ -306,6 +331,16 @@ def main(argv: list[str] | None = None) -> int:
         cfg = cfg.model_copy(update={"classifier": args.classifier})
     if args.merge_splits:
         cfg = cfg.model_copy(update={"merge_splits": True})
+    if args.cpu_side_by_side:
+        names = ("mlp", "pointnet", "pointnet + merge_splits")
+        print("| scenario | sweeps | " + " | ".join(f"{k} CPU ms/sweep" for k in names) + " |")
+        print("|---|---|---|---|---|")
+        for scen in args.scenarios:
+            recording = ensure_recording(Path(args.work), scen, args.duration)
+            ms = cpu_side_by_side(recording, cfg, args.cpu_side_by_side)
+            cells = " | ".join(f"{ms[k]:.1f}" for k in names)
+            print(f"| {scen} | {args.cpu_side_by_side} | {cells} |")
+        return 0
     results = {}
     for scen in args.scenarios:
         recording = ensure_recording(Path(args.work), scen, args.duration)
