@@ -12,6 +12,8 @@ found; any other actor is "don't care". Ground is scored on points within 40 m.
     python tools/bench_detection.py                         # 30 s recordings in out/det
     python tools/bench_detection.py --work out/det/full     # full length (simulated if missing)
     python tools/bench_detection.py --context               # also with the scene's memory
+    python tools/bench_detection.py --classifier pointnet --thresholds 0.5 0.9 0.95   # FP, MODA per score
+    python tools/bench_detection.py --cpu-side-by-side 60   # CPU ms of the shipped classifiers, interleaved
 
 ``--context`` adds rows "+ context": the same clusters through
 rugslam.objects.detection.context (range images of past sweeps at the ground-truth poses:

@@ -1,14 +1,19 @@
 """Train the lidar cluster classifier (person / trolley / clutter) on simulator recordings.
 
-Training data: sim03..sim07 only (the test scenarios sim00..sim02 are never read here).
+Training data: sim03..sim07 only (the test scenarios sim00..sim02 are never read here), and with
+``--crowd`` their crowd variants (the same worlds with 42 actors, see ``crowd_scenario``).
 Every ``--every``-th sweep of each recording is clustered exactly as the detector does; a
 cluster is labelled with the actor class when most of its points belong to one actor, else
-clutter. The network (rugslam.objects.detection.classifier) is trained with class-balanced
-cross-entropy and Adam on one CPU thread within ``--minutes``; the class size priors are
-the medians of the actors' true sizes (length >= width). Writes the shipped weights by default.
+clutter; clusters the detector never classifies (a box side over max_footprint_m) are left out.
+The network (rugslam.objects.detection.classifier: ``--kind mlp`` on the 29 features, or
+``pointnet`` on the features and the cluster's points) is trained with class-weighted
+cross-entropy and Adam on one CPU thread within ``--minutes`` (or for ``--epochs``); the class
+size priors are the medians of the actors' true sizes (length >= width). Writes the shipped MLP
+weights by default.
 
     python tools/train_cluster_classifier.py                       # simulates what is missing
-    python tools/train_cluster_classifier.py --work out/det --cache out/det/train_features.npz
+    python tools/train_cluster_classifier.py --work out/det --crowd out/crowd --cache out/cache \
+        --kind pointnet --epochs 69 --min-score 0.95 -o rugslam/objects/detection/weights/cluster_pointnet.pt
 """
 
 from __future__ import annotations
