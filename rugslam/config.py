@@ -653,11 +653,31 @@ class DetectionConfig(Section):
     max_footprint_m: float = Field(
         4.0, gt=0, description="m, clusters with a longer box side are static clutter without classifying"
     )
-    weights: str | None = Field(
-        None, description="cluster classifier weights (.pt beside its .json); null = the shipped ones"
+    merge_splits: bool = Field(
+        False,
+        description="rejoin pairs of clusters (a trolley's basket and handle, a far person cut between "
+        "beams) whose union the classifier calls an actor more surely than either part",
     )
-    min_score: float = Field(
-        0.5, ge=0, le=1, description="unitless (0..1), least classifier probability of a reported detection"
+    merge_max_distance_m: float = Field(
+        1.2, gt=0, description="m, greatest bird's-eye distance of two box centres for a merge"
+    )
+    merge_max_size_m: tuple[float, float, float] = Field(
+        (1.5, 1.0, 2.1), description="m, largest length, width, height of a merged cluster's box"
+    )
+    classifier: Literal["mlp", "pointnet"] = Field(
+        "mlp",
+        description="shipped cluster classifier: an MLP on 29 geometric features, or a PointNet-style "
+        "network that also sees each cluster's points (trained with the crowd variants)",
+    )
+    weights: str | None = Field(
+        None, description="cluster classifier weights (.pt beside its .json); null = the shipped `classifier`"
+    )
+    min_score: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="unitless (0..1), least classifier probability of a reported detection; null = the "
+        "weights' own (their JSON's min_score, chosen on a held-out training scenario; 0.5 if none)",
     )
     other_min_points: int = Field(
         10, ge=1, description="points an unknown moving cluster needs to be reported as 'other' (count)"

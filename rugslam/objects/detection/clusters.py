@@ -129,16 +129,23 @@ def cluster_points(
     labels = relabel[comp] if len(comp) else comp
     order = np.flatnonzero(labels >= 0)
     order = order[np.argsort(labels[order], kind="stable")]
-    counts = counts[big]
-    if len(big) == 0:
-        return Clusters(labels, np.zeros((0, 7)), counts, np.zeros(0)), order
+    return clusters_of(xyz, height, labels, order, counts[big]), order
+
+
+def clusters_of(
+    xyz: np.ndarray, height: np.ndarray, labels: np.ndarray, order: np.ndarray, counts: np.ndarray
+) -> Clusters:
+    """The Clusters (boxes, ground heights) of points ``xyz[order]`` taken in runs of ``counts``."""
+    counts = np.asarray(counts, np.int64)
+    if len(counts) == 0:
+        return Clusters(labels, np.zeros((0, 7)), counts, np.zeros(0))
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     sorted_xyz = xyz[order]
     base = sorted_xyz[:, 2] - height[order]
     # median ground under the cluster, robust to a few points over a ditch edge
     ground_z = _segment_median(base, starts, counts)
     boxes = fit_boxes(sorted_xyz, starts, ground_z)
-    return Clusters(labels, boxes, counts, ground_z), order
+    return Clusters(labels, boxes, counts, ground_z)
 
 
 def _segment_median(values: np.ndarray, starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -194,6 +201,33 @@ def cluster_features(
          min_h, mean_h, std_h, max_h, sxy, sxy / diag, b[:, 4] * b[:, 5], hist, spread,
          n_band / counts[:, None]]
     )  # fmt: skip
+
+
+def cluster_point_sets(
+    xyz: np.ndarray,
+    height: np.ndarray,
+    order: np.ndarray,
+    clusters: Clusters,
+    which: np.ndarray,
+    n_points: int,
+) -> np.ndarray:
+    """(len(which), n_points, 3) float32 points of clusters ``which`` in their own box frame.
+
+    Columns: along the box's length and across it from the box centre (m), and height above
+    the ground surface (m). Each cluster gives ``n_points`` of its points evenly spaced in its
+    scan order (a larger cluster is thinned; a smaller one repeats its points, which leaves a
+    max-pool over the points unchanged): deterministic, and no loop over clusters.
+    """
+    which = np.asarray(which, np.int64)
+    if len(which) == 0:
+        return np.zeros((0, n_points, 3), np.float32)
+    starts = np.concatenate([[0], np.cumsum(clusters.counts)[:-1]])[which]
+    counts = clusters.counts[which]
+    pick = order[starts[:, None] + (np.arange(n_points)[None, :] * counts[:, None]) // n_points]
+    b = clusters.boxes[which]
+    c, s = np.cos(b[:, 3])[:, None], np.sin(b[:, 3])[:, None]
+    dx, dy = xyz[pick, 0] - b[:, 0:1], xyz[pick, 1] - b[:, 1:2]
+    return np.stack([dx * c + dy * s, dy * c - dx * s, height[pick]], axis=-1).astype(np.float32)
 
 
 #: Names of the feature columns (the classifier's JSON records them).
