@@ -226,7 +226,9 @@ def _track_kitti(args: argparse.Namespace) -> int:
 
     cfg = load_config(args.config).tracking
     camera = not args.no_camera
-    run = track_kitti(args.data_dir, args.output, args.seqs, args.classes, args.method, camera, cfg)
+    run = track_kitti(
+        args.data_dir, args.output, args.seqs, args.classes, args.method, camera, cfg, args.offline_gap_frames
+    )
     print(run.format())
     return 0
 
@@ -390,6 +392,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--method", choices=["rugslam", "ab3dmot"], default="rugslam", help="default: rugslam")
     p.add_argument("--no-camera", action="store_true", help="lidar only: ignore the image detections")
     p.add_argument("--config", help="YAML file to overlay on the defaults (its tracking: section)")
+    p.add_argument(
+        "--offline-gap-frames",
+        type=int,
+        default=0,
+        metavar="N",
+        help="offline output: fill each track's gaps of up to N frames by interpolating between its "
+        "two reported frames (needs the future; default 0: the online tracker's output)",
+    )
 
     predict = sub.add_parser("predict", help="trajectory prediction: train MANTRA, score it")
     predict_sub = predict.add_subparsers(dest="predict_command", metavar="ACTION", required=True)

@@ -21,6 +21,7 @@ from rugslam.io import kitti_tracking as kt
 from rugslam.io.output_set import check_output_dir
 from rugslam.objects.tracking.ab3dmot import Ab3dmot, Ab3dmotSettings
 from rugslam.objects.tracking.fusion import FusionTracker
+from rugslam.objects.tracking.offline import fill_gaps
 from rugslam.objects.tracking.projection import Projector, projected_box2d
 from rugslam.types import FrameDetections, TrackReport
 
@@ -151,15 +152,25 @@ class TrackingRun:
 
 
 def track_sequence(
-    data_dir: Path, seq: str, classes: Sequence[str], method: str, use_camera: bool, cfg: TrackingConfig
+    data_dir: Path,
+    seq: str,
+    classes: Sequence[str],
+    method: str,
+    use_camera: bool,
+    cfg: TrackingConfig,
+    offline_gap_frames: int = 0,
 ) -> tuple[kt.KittiObjects, int, float]:
-    """Track every class of one sequence: its result rows, frames processed, tracker seconds."""
+    """Track every class of one sequence: its result rows, frames processed, tracker seconds.
+
+    ``offline_gap_frames`` > 0: the offline output of :func:`offline.fill_gaps` (not online).
+    """
     project = ground_projector(kt.read_calib(data_dir / "calib" / f"{seq}.txt"))
     parts, frames, seconds, offset = [], 0, 0.0, 0
     for type_name in classes:
         inp = load_sequence(data_dir, seq, type_name, use_camera)
         tracker = make_tracker(method, cfg, type_name, project, use_camera)
         reports, dt = run_tracker(tracker, inp.frames)
+        reports = fill_gaps(reports, offline_gap_frames)
         objs = reports_to_kitti(
             reports, type_name, offset, project, (cfg.image_width_px, cfg.image_height_px)
         )
@@ -178,12 +189,19 @@ def track_kitti(
     method: str = "rugslam",
     use_camera: bool = True,
     cfg: TrackingConfig | None = None,
+    offline_gap_frames: int = 0,
 ) -> TrackingRun:
-    """Track the sequences of ``data_dir`` and write OUT/SSSS.txt for each."""
+    """Track the sequences of ``data_dir`` and write OUT/SSSS.txt for each.
+
+    ``offline_gap_frames`` > 0 writes the offline output instead of the online tracker's: each
+    track's gaps of at most that many frames filled by interpolation (:mod:`offline`).
+    """
     data_dir, out_dir = Path(data_dir), Path(out_dir)
     cfg = cfg or TrackingConfig()
     if method not in METHODS:
         raise kt.KittiFormatError(f"unknown tracking method {method!r} (choose from {', '.join(METHODS)})")
+    if offline_gap_frames < 0:
+        raise kt.KittiFormatError(f"--offline-gap-frames must be 0 or more, got {offline_gap_frames}")
     # before any tracking. Not an output set: runs of single sequences may share one folder.
     check_output_dir(out_dir)
     found = kt.find_sequences(data_dir)
@@ -193,7 +211,9 @@ def track_kitti(
         raise kt.KittiFormatError(f"{data_dir}: no calibration for sequence(s) {', '.join(missing)}")
     total_frames, total_s = 0, 0.0
     for seq in seqs:
-        objs, frames, seconds = track_sequence(data_dir, seq, classes, method, use_camera, cfg)
+        objs, frames, seconds = track_sequence(
+            data_dir, seq, classes, method, use_camera, cfg, offline_gap_frames
+        )
         kt.write_objects(out_dir / f"{seq}.txt", objs)
         total_frames += frames
         total_s += seconds
