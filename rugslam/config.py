@@ -331,7 +331,8 @@ class ClassTrackingConfig(Section):
 
     The paper's rule is ``lidar_birth_min_score: null``, ``image_birth_min_score: null``,
     ``report_without_image: true``, ``report_min_score: null``, ``min_hits: 3``,
-    ``max_coast: 5``, ``matching: paper``, ``new_track_max_speed_mps: null`` (with
+    ``max_coast: 5``, ``matching: paper``, ``new_track_max_speed_mps: null``,
+    ``image_box_min_own_iou: null``, ``image_link: false`` (with
     ``TrackingConfig.image_box_assignment: paper``); the generic entry
     keeps it, the KITTI ``car`` / ``pedestrian`` entries depart from it where leave-one-sequence-out
     cross-validation measured better (``tools/bench_tracking.py --cv``, change by change ``--ablation``).
@@ -386,6 +387,19 @@ class ClassTrackingConfig(Section):
         description="Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): "
         "paper = as many gated pairs as possible, then the least total distance; max_weight = the largest "
         "total of (gate - distance), so one close pair is not traded for two far ones in a crowd",
+    )
+    image_box_min_own_iou: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="with image_box_assignment iou, an image box that another track's projected 3D box "
+        "overlaps by at least this IoU goes to this track only if its own projected 3D box overlaps it as "
+        "much; null = any track the associations or its last box tie to it may take it (unitless)",
+    )
+    image_link: bool = Field(
+        False,
+        description="a track the 3D pass left unmeasured and a lidar detection it left free that match "
+        "the same image box are paired: the detection measures the track (not the paper's: false)",
     )
     ab3dmot_threshold: float = Field(-0.2, description="AB3DMOT minimum affinity (IoU or GIoU) of a match")
     ab3dmot_min_hits: int = Field(3, ge=1, description="AB3DMOT min_hits (count)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from rugslam.config import TrackingConfig
 from rugslam.objects.tracking import FrameDetections, FusionTracker
@@ -90,3 +91,47 @@ def test_report_min_score_hides_tracks_whose_detections_score_low_on_average():
         tracker = FusionTracker(_cfg(report_min_score=threshold, min_hits=1), _pinhole, NAMES)
         reported[threshold] = [tracker.step(_frame(k, CAR, IMAGE)).ids.size for k in range(3)]
     assert reported == {None: [1, 1, 1], 4.0: [1, 1, 1], 6.0: [0, 0, 0]}
+
+
+def test_a_box_another_tracks_3d_box_covers_is_not_kept_by_a_track_whose_own_does_not():
+    """Far car A is measured by lidar but its image box is missed; car B beside it is seen in the image.
+
+    A's p_pre is within the pixel gate of B's box, so A reports it (a wrong owner). When the lidar
+    starts measuring B, B's projected 3D box covers the box: with ``image_box_min_own_iou`` it goes
+    to B at once; without it A keeps it (its last box), and B is not reported.
+    """
+    a = np.array([40.0, 0.0, 0.0, 0.0, 4.0, 2.0, 1.5])
+    b = np.array([40.0, -3.0, 0.0, 0.0, 4.0, 2.0, 1.5])
+    box_b = projected_box2d(b[None], _pinhole, 1242, 375)
+    owner = {}
+    for min_own in (None, 0.3):
+        cfg = _cfg(min_hits=1, lidar_birth_min_score=4.0, report_without_image=False,
+                   image_box_min_own_iou=min_own, image_link=False, matching="max_weight")  # fmt: skip
+        tracker = FusionTracker(cfg, _pinhole, NAMES)
+        tracker.step(_frame(0, a, box_b))  # A born (B's box is beyond the lidar-image gate)
+        for k in (1, 2):
+            rep = tracker.step(_frame(k, a, box_b))
+            assert rep.ids.tolist() == [1] and np.allclose(rep.box2d, box_b)  # A, with B's box
+        rep = tracker.step(_frame(3, np.vstack([a, b]), box_b))
+        holder = rep.ids[np.flatnonzero((rep.box2d == box_b).all(axis=1))].tolist()
+        owner[min_own] = holder
+    assert owner == {None: [1], 0.3: [2]}
+
+
+def test_image_link_keeps_the_id_when_the_lidar_depth_jumps_past_the_gate():
+    """A car tracked at 20 m; its lidar box jumps 5 m in depth (beyond the 3 m gate), its image box stays."""
+    far = CAR + np.array([5.0, 0, 0, 0, 0, 0, 0])
+    ids = {}
+    for link in (False, True):
+        cfg = _cfg(min_hits=1, lidar_birth_min_score=4.0, report_without_image=False, image_link=link,
+                   image_box_min_own_iou=None)  # fmt: skip
+        tracker = FusionTracker(cfg, _pinhole, NAMES)
+        for k in range(3):
+            tracker.step(_frame(k, CAR, IMAGE))
+        rep = tracker.step(_frame(3, far, IMAGE))
+        one = rep.ids == 1
+        ids[link] = (rep.ids.tolist(), len(tracker.kf), float(rep.boxes[one, 0][0]) if one.any() else None)
+    # linked: the detection measured track 1 (its centre moves towards 25 m), no second track
+    assert ids[True][:2] == ([1], 1) and ids[True][2] > 22.0
+    # not linked: a duplicate is born on the detection, track 1 coasts on at 20 m
+    assert ids[False][1] == 2 and ids[False][2] == pytest.approx(20.0, abs=0.5)

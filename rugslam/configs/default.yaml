@@ -64,6 +64,10 @@ tracking:
       new_track_max_speed_mps: null
       # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
       matching: paper
+      # with image_box_assignment iou, an image box that another track's projected 3D box overlaps by at least this IoU goes to this track only if its own projected 3D box overlaps it as much; null = any track the associations or its last box tie to it may take it (unitless)
+      image_box_min_own_iou: null
+      # a track the 3D pass left unmeasured and a lidar detection it left free that match the same image box are paired: the detection measures the track (not the paper's: false)
+      image_link: false
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.2
       # AB3DMOT min_hits (count)
@@ -101,6 +105,10 @@ tracking:
       new_track_max_speed_mps: 30.0
       # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
       matching: max_weight
+      # with image_box_assignment iou, an image box that another track's projected 3D box overlaps by at least this IoU goes to this track only if its own projected 3D box overlaps it as much; null = any track the associations or its last box tie to it may take it (unitless)
+      image_box_min_own_iou: null
+      # a track the 3D pass left unmeasured and a lidar detection it left free that match the same image box are paired: the detection measures the track (not the paper's: false)
+      image_link: false
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.2
       # AB3DMOT min_hits (count)
@@ -138,6 +146,10 @@ tracking:
       new_track_max_speed_mps: null
       # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
       matching: paper
+      # with image_box_assignment iou, an image box that another track's projected 3D box overlaps by at least this IoU goes to this track only if its own projected 3D box overlaps it as much; null = any track the associations or its last box tie to it may take it (unitless)
+      image_box_min_own_iou: null
+      # a track the 3D pass left unmeasured and a lidar detection it left free that match the same image box are paired: the detection measures the track (not the paper's: false)
+      image_link: false
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.4
       # AB3DMOT min_hits (count)
@@ -175,6 +187,10 @@ tracking:
       new_track_max_speed_mps: null
       # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
       matching: paper
+      # with image_box_assignment iou, an image box that another track's projected 3D box overlaps by at least this IoU goes to this track only if its own projected 3D box overlaps it as much; null = any track the associations or its last box tie to it may take it (unitless)
+      image_box_min_own_iou: null
+      # a track the 3D pass left unmeasured and a lidar detection it left free that match the same image box are paired: the detection measures the track (not the paper's: false)
+      image_link: false
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.6
       # AB3DMOT min_hits (count)
@@ -212,6 +228,10 @@ tracking:
       new_track_max_speed_mps: null
       # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
       matching: paper
+      # with image_box_assignment iou, an image box that another track's projected 3D box overlaps by at least this IoU goes to this track only if its own projected 3D box overlaps it as much; null = any track the associations or its last box tie to it may take it (unitless)
+      image_box_min_own_iou: null
+      # a track the 3D pass left unmeasured and a lidar detection it left free that match the same image box are paired: the detection measures the track (not the paper's: false)
+      image_link: false
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.6
       # AB3DMOT min_hits (count)

@@ -40,6 +40,12 @@ Choices where the paper is silent (documented, configurable where it matters):
   detection to the neighbouring track so that one more pair matches, an identity switch each);
   ``new_track_max_speed_mps`` gives tracks measured only at birth a second, wider 3D pass
   (their velocity is still zero, and in the sensor frame a parked car passes at the ego speed);
+  ``image_box_min_own_iou`` keeps an image box that some track's projected 3D box covers from a
+  track whose own projection does not (a neighbour's track holding an object's box until the
+  object's own track is born is an identity switch); ``image_link`` lets a lidar detection that
+  no track's 3D gate took measure the unmeasured track whose p_pre matched the same image box
+  as its p_L (the three associations linked through the image: otherwise a depth jump beyond
+  the 3D gate starts a duplicate track, which then takes the box);
 - the class of an instance is the majority vote of the detections that measured it;
 - parameters are per class (``TrackingConfig.classes``): an instance's gates, ``min_hits`` and
   ``max_coast`` are those of its voted class, a detection's birth rule and the b of its
@@ -85,6 +91,8 @@ PARAMS = (
     "report_min_score",
     "new_track_max_speed_mps",
     "matching",
+    "image_box_min_own_iou",
+    "image_link",
 )
 _COL = {name: k for k, name in enumerate(PARAMS)}
 #: IoU an image-only track's predicted box needs with an image detection to match it (unitless).
@@ -171,11 +179,12 @@ class FusionTracker:
                 entry = self.cfg.for_class(name or "default")
                 values = [getattr(entry, k) for k in PARAMS]
                 values[_COL["matching"]] = float(entry.matching == "max_weight")
+                values[_COL["image_link"]] = float(entry.image_link)
                 if self.project_sensor is None and entry.min_hits_without_camera is not None:
                     values[_COL["min_hits"]] = entry.min_hits_without_camera  # lidar-only operation
                 # an unset threshold: births never pass it, reports always do
                 unset = {k: -np.inf if k == "report_min_score" else np.inf for k in PARAMS}
-                unset["new_track_max_speed_mps"] = np.nan
+                unset["new_track_max_speed_mps"] = unset["image_box_min_own_iou"] = np.nan
                 self._param_rows[c] = np.array(
                     [unset[k] if v is None else v for k, v in zip(PARAMS, values, strict=True)], float
                 )
@@ -252,6 +261,8 @@ class FusionTracker:
             )
             c_rows, c_cols = gated_matching(cost, gate, det_par[:, _COL["matching"]] > 0)
             det_img[c_rows] = c_cols
+            a_rows, a_cols = self._image_links(a_rows, a_cols, trk_img, det_img, trk_par)
+            det_track[a_cols] = a_rows
 
         # conditions 2.1 / 2.2: measured by P_L; image-only support keeps an instance alive
         measured = np.zeros(n_trk, bool)
@@ -313,6 +324,35 @@ class FusionTracker:
             report = _concat_reports(report, img_report)
         self.frame_index += 1
         return report
+
+    def _image_links(
+        self,
+        rows: np.ndarray,
+        cols: np.ndarray,
+        trk_img: np.ndarray,
+        det_img: np.ndarray,
+        trk_par: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """3D pairs plus those the image links (not the paper's; the class's ``image_link``).
+
+        A track the 3D pass left unmeasured whose p_pre matched image box j, and a lidar detection
+        the 3D pass left free whose p_L matched the same box j, are one object seen in one image
+        box: the detection measures the track. Otherwise the detection is born as a new track
+        (its depth, or the track's coasted state, is off by more than the 3D gate), takes the
+        image box from the track, and the object changes identity.
+        """
+        linkable = trk_par[:, _COL["image_link"]] > 0 if len(trk_par) else np.zeros(0, bool)
+        if not linkable.any():
+            return rows, cols
+        trk_free = linkable & (trk_img >= 0)
+        trk_free[rows] = False
+        det_free = det_img >= 0
+        det_free[cols] = False
+        box_track = np.full(int(max(trk_img.max(initial=-1), det_img.max(initial=-1))) + 1, -1)
+        box_track[trk_img[trk_free]] = np.flatnonzero(trk_free)
+        d = np.flatnonzero(det_free)
+        t = box_track[det_img[d]]
+        return np.concatenate([rows, t[t >= 0]]), np.concatenate([cols, d[t >= 0]])
 
     def _young_pass(
         self,
@@ -449,20 +489,31 @@ class FusionTracker:
         reported image box, whichever is larger; the associations' own pair counts
         ``IMAGE_BOX_KEEP_BONUS`` more and may always match, other pairs need
         ``IMAGE_BOX_MIN_IOU``; Hungarian on the sum. Instances not reported keep theirs out.
+        With the class's ``image_box_min_own_iou`` set, a box onto which some instance's
+        projected 3D box falls with that IoU or more is forbidden to an instance whose own
+        projection overlaps it less: the last-box continuity and the centre-distance
+        associations otherwise let a neighbour's track keep an object's box for frames (an
+        identity switch when the object's own track takes it back).
         """
         pool = np.unique(box2d[~np.isnan(box2d).any(axis=1)], axis=0)
         out = np.full_like(box2d, np.nan)
         idx = np.flatnonzero(show)
         if len(pool) == 0 or len(idx) == 0:
             return out
-        boxes = np.column_stack([self.kf.x[idx, :3], self.shape[idx]])
-        proj = projected_box2d(boxes, project, self.cfg.image_width_px, self.cfg.image_height_px)
-        iou = _iou_or_zero(proj, pool)
+        boxes = np.column_stack([self.kf.x[:, :3], self.shape])
+        proj_iou = _iou_or_zero(
+            projected_box2d(boxes, project, self.cfg.image_width_px, self.cfg.image_height_px), pool
+        )
         last = _iou_or_zero(self.last_box2d[idx], pool)
-        iou = np.maximum(iou, last)  # a far car's projection is loose, its last image box is tight
+        iou = np.maximum(proj_iou[idx], last)  # a far car's projection is loose, its last image box is tight
         own = (box2d[idx][:, None, :] == pool[None, :, :]).all(axis=-1)  # the associations' pairs
-        score = np.where(own | (iou >= IMAGE_BOX_MIN_IOU), iou + IMAGE_BOX_KEEP_BONUS * own, np.nan)
-        weight = self.params(self.life.classes()[idx])[:, _COL["matching"]] > 0
+        allowed = own | (iou >= IMAGE_BOX_MIN_IOU)
+        par = self.params(self.life.classes()[idx])
+        # a box another track's 3D box projects onto is not for a track whose own does not (unset: NaN)
+        min_own = par[:, _COL["image_box_min_own_iou"]][:, None]
+        allowed &= ~((proj_iou[idx] < min_own) & (proj_iou.max(axis=0)[None, :] >= min_own))
+        score = np.where(allowed, iou + IMAGE_BOX_KEEP_BONUS * own, np.nan)
+        weight = par[:, _COL["matching"]] > 0
         rows, cols = gated_matching(-score, 0.0, weight)
         out[idx[rows]] = pool[cols]
         return out
