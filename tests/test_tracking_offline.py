@@ -45,3 +45,16 @@ def test_track_kitti_rejects_a_negative_gap(tmp_path, capsys):
     assert main(args) != 0
     err = capsys.readouterr().err
     assert "--offline-gap-frames" in err and "Traceback" not in err
+
+
+def test_offline_output_on_a_real_sequence_adds_rows_and_no_identities(shared_data, tmp_path):
+    from rugslam.io import kitti_tracking as kt
+    from rugslam.objects.tracking.kitti import track_kitti
+
+    data = shared_data / "kitti_tracking"
+    track_kitti(data, tmp_path / "online", ["0003"], ["Car"])
+    track_kitti(data, tmp_path / "offline", ["0003"], ["Car"], offline_gap_frames=5)
+    online, offline = (kt.read_objects(tmp_path / d / "0003.txt") for d in ("online", "offline"))
+    assert len(offline) > len(online) and set(offline.track_id) == set(online.track_id)
+    pairs = set(zip(offline.frame.tolist(), offline.track_id.tolist(), strict=True))
+    assert len(pairs) == len(offline)  # still one row per track and frame
