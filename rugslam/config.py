@@ -408,13 +408,14 @@ class ClassTrackingConfig(Section):
 
 def _default_class_params() -> dict[str, ClassTrackingConfig]:
     # car / pedestrian: leave-one-sequence-out on the 10 KITTI sequences (tools/bench_tracking.py
-    # --cv, TrackEval 2D MOTA + HOTA): gates, car's lidar birth score and the image options in
-    # earlier grids (all 10 folds; pedestrian 9 of 10), matching, hits, coasting and the young-track
-    # pass in the current one (car: max_weight and 1 hit all 10 folds, 10 coasting frames 6 of 10,
-    # the 30 m/s pass 7 of 10; pedestrian: 1 hit 8 of 10, the paper's matching 8 of 10; lidar-only
-    # operation, where any detection starts a track and no fold chose, keeps the former 2 hits);
-    # the AB3DMOT values are the ones its paper publishes for KITTI with PointRCNN. person /
-    # trolley: chosen on sim03..sim07 (tools/bench_tracking_sim.py).
+    # --cv, TrackEval 2D MOTA + HOTA): gates, car's lidar birth score, the image options, car's
+    # matching and hits in earlier grids (all 10 folds; pedestrian 9 of 10); in the current one
+    # car: image_box_min_own_iou 0.3, image_link and no young-track pass all 10 folds, 10 coasting
+    # frames 9 of 10; pedestrian: image_box_min_own_iou 0.3 all 10, no image_link, 1 hit 8 of 10,
+    # the paper's matching and image-supported frames only 9 of 10 (10 coasting frames and the mean
+    # lidar score 1 all 10 in the grid before). Lidar-only operation, where any detection starts a
+    # track and no fold chose, keeps 2 hits. The AB3DMOT values are the ones its paper publishes
+    # for KITTI with PointRCNN. person / trolley: chosen on sim03..sim07 (tools/bench_tracking_sim.py).
     return {
         "default": ClassTrackingConfig(),
         "car": ClassTrackingConfig(
@@ -425,8 +426,9 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
             report_without_image=False,
             image_birth_min_score=0.0,
             matching="max_weight",
-            new_track_max_speed_mps=30.0,
             min_hits_without_camera=2,
+            image_box_min_own_iou=0.3,
+            image_link=True,
         ),
         "pedestrian": ClassTrackingConfig(
             gate_3d_b_m=1.0,
@@ -435,6 +437,7 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
             max_coast=10,
             report_without_image=False,
             report_min_score=1.0,
+            image_box_min_own_iou=0.3,
             ab3dmot_threshold=-0.4,
             ab3dmot_min_hits=1,
             ab3dmot_max_age=4,

@@ -17,13 +17,16 @@ Parameters. The generic values (TrackingConfig.classes["default"]) are reasoned,
 sequence, the grid point that maximises TrackEval 2D MOTA + HOTA (counts summed) of the other
 nine is applied to it, and the held-out results are summed; it prints the point chosen per
 fold, so a choice that depends on which sequence is held out shows. The defaults are the
-points the folds chose. Current grid: car max-weight matching and 1 hit (all 10 folds), 10
-coasting frames (6 of 10), the 30 m/s second pass for once-measured tracks (7 of 10);
-pedestrian the paper's matching (8 of 10), image-supported frames only (9 of 10), 10 coasting
-frames and mean lidar score at least 1 (all 10), 1 hit (8 of 10). Earlier grids (all 10 car
-folds, 9 of 10 pedestrian) chose IoU image boxes (now the only CV_ASSIGNMENT), car
-image-supported frames only and image-only tracks from any RRC score (also image-only births
-from RRC 0.5 / 0.8 tried); pedestrian image-only tracks changed nothing the folds preferred.
+points the folds chose. Current grid: car image boxes only for tracks whose own projected 3D
+box covers them (``image_box_min_own_iou`` 0.3), tracks and detections linked through one image
+box (``image_link``) and no second 3D pass for once-measured tracks (all 10 folds), 10 coasting
+frames (9 of 10); pedestrian ``image_box_min_own_iou`` 0.3 (all 10), no ``image_link`` and 1 hit
+(8 of 10), the paper's matching and image-supported frames only (9 of 10). Then, per fold, the
+offline output's gap (CV_OFFLINE_GAP) on that fold's choice: car 5 frames (8 of 10),
+pedestrian mostly 1. Earlier grids chose car max-weight matching and 1 hit (all 10), pedestrian
+10 coasting frames and mean lidar score at least 1 (all 10), IoU image boxes (now the only
+CV_ASSIGNMENT), car image-supported frames only and image-only tracks from any RRC score;
+pedestrian image-only tracks changed nothing the folds preferred.
 
 ``--ablation`` starts from the paper's rule (centre-distance image boxes, every supported
 frame reported, births need lidar and image, 3 hits, 5 coasting frames, Hungarian maximising
@@ -59,36 +62,43 @@ from rugslam.objects.tracking.kitti import (
     run_tracker,
     track_kitti,
 )
+from rugslam.objects.tracking.offline import fill_gaps
 from rugslam.objects.tracking.projection import projected_box2d
+from rugslam.types import TrackReport
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "kitti_tracking"
-METHODS = [
-    ("rugslam fusion", "rugslam", True),
-    ("rugslam lidar-only", "rugslam", False),
-    ("AB3DMOT", "ab3dmot", True),
+#: The offline output's gap (frames) in the table and the ablation: the one the --cv folds chose.
+OFFLINE_GAP = 5
+METHODS = [  # label, method, camera, offline gap (0: online)
+    ("rugslam fusion", "rugslam", True, 0),
+    (f"rugslam fusion, offline (gaps up to {OFFLINE_GAP} frames filled)", "rugslam", True, OFFLINE_GAP),
+    ("rugslam lidar-only", "rugslam", False, 0),
+    ("AB3DMOT", "ab3dmot", True, 0),
 ]
 TYPES = ("Car", "Pedestrian")
 #: The grid of --cv, per class entry; image_box_assignment (CV_ASSIGNMENT) is one setting for both.
 CV_GRID = {
     "Car": {
-        "matching": ["paper", "max_weight"],
-        "min_hits": [1, 2],
         "max_coast": [5, 10],
         "new_track_max_speed_mps": [None, 30.0],
+        "image_box_min_own_iou": [None, 0.3],
+        "image_link": [False, True],
     },
     "Pedestrian": {
         "matching": ["paper", "max_weight"],
         "report_without_image": [True, False],
-        "max_coast": [5, 10],
-        "report_min_score": [None, 1.0],
         "min_hits": [1, 2],
+        "image_box_min_own_iou": [None, 0.3],
+        "image_link": [False, True],
     },
 }
+#: Gaps (frames) the offline output may fill, chosen by --cv after the online settings.
+CV_OFFLINE_GAP = [0, 1, 2, 3, 5, 8]
 CV_ASSIGNMENT = ["iou"]
 #: The paper's rule, as the fusion tracker's options spell it.
 PAPER = {"report_without_image": True, "image_birth_min_score": None, "lidar_birth_min_score": None,
          "report_min_score": None, "min_hits": 3, "max_coast": 5, "matching": "paper",
-         "new_track_max_speed_mps": None}  # fmt: skip
+         "new_track_max_speed_mps": None, "image_box_min_own_iou": None, "image_link": False}  # fmt: skip
 
 
 class Runner:
@@ -100,9 +110,22 @@ class Runner:
         self.gt = {s: kt.read_objects(data / "label_02" / f"{s}.txt") for s in seqs}
         self.project = {s: ground_projector(kt.read_calib(data / "calib" / f"{s}.txt")) for s in seqs}
 
-    def run(self, cfg: TrackingConfig, type_name: str, seq: str) -> tuple[Clear, Hota]:
+    def reports(self, cfg: TrackingConfig, type_name: str, seq: str) -> list[TrackReport]:
         tracker = make_tracker("rugslam", cfg, type_name, self.project[seq], True)
-        reports, _ = run_tracker(tracker, self.inputs[seq, type_name].frames)
+        return run_tracker(tracker, self.inputs[seq, type_name].frames)[0]
+
+    def run(
+        self,
+        cfg: TrackingConfig,
+        type_name: str,
+        seq: str,
+        gap: int = 0,
+        reports: list[TrackReport] | None = None,
+    ) -> tuple[Clear, Hota]:
+        """One sequence tracked (or its ``reports``) and scored; ``gap`` > 0: the offline output."""
+        if reports is None:
+            reports = self.reports(cfg, type_name, seq)
+        reports = fill_gaps(reports, gap)
         size = (cfg.image_width_px, cfg.image_height_px)
         objs = reports_to_kitti(reports, type_name, 0, self.project[seq], size)
         frames = _trackeval_frames(
@@ -110,8 +133,8 @@ class Runner:
         )
         return clear(frames), hota(frames)
 
-    def all(self, cfg: TrackingConfig, type_name: str) -> dict[str, tuple[Clear, Hota]]:
-        return {s: self.run(cfg, type_name, s) for s in self.seqs}
+    def all(self, cfg: TrackingConfig, type_name: str, gap: int = 0) -> dict[str, tuple[Clear, Hota]]:
+        return {s: self.run(cfg, type_name, s, gap) for s in self.seqs}
 
 
 def total(per: dict[str, tuple[Clear, Hota]], skip: str | None = None) -> tuple[Clear, Hota]:
@@ -137,10 +160,11 @@ def table(data: Path, seqs, cfg: TrackingConfig) -> str:
     ]
     speed = []
     with TemporaryDirectory() as tmp:
-        for label, method, camera in METHODS:
-            out = Path(tmp) / label.replace(" ", "_")
-            r = track_kitti(data, out, seqs, TYPES, method, camera, cfg)
-            speed.append(f"| {label} | {r.fps:.0f} |")
+        for k, (label, method, camera, gap) in enumerate(METHODS):
+            out = Path(tmp) / str(k)
+            r = track_kitti(data, out, seqs, TYPES, method, camera, cfg, gap)
+            if gap == 0:  # the offline output costs what the online one does, plus a pass over the file
+                speed.append(f"| {label} | {r.fps:.0f} |")
             evaluated = load_sequences(data / "label_02", out, seqs)
             for cls in ("car", "pedestrian"):
                 e = evaluate_class(evaluated, cls)
@@ -174,6 +198,8 @@ def ablation(runner: Runner) -> str:
         ("coasting frames", "max_coast"),
         ("hits to confirm", "min_hits"),
         ("output threshold on the mean lidar score", "report_min_score"),
+        ("image boxes kept from tracks whose 3D box does not cover them", "image_box_min_own_iou"),
+        ("tracks and detections linked through one image box", "image_link"),
     ]
     cfg = paper
     for label, field in changes:
@@ -199,6 +225,9 @@ def ablation(runner: Runner) -> str:
             row = [cells(*total(runner.all(cfg, t))) for t in TYPES]
             done.append((cfg, row))
         lines.append(f"| {label} | " + " | ".join(row) + " |")
+    row = [cells(*total(runner.all(base, t, OFFLINE_GAP))) for t in TYPES]
+    label = f"offline output: gaps up to {OFFLINE_GAP} frames filled (not online)"
+    lines.append(f"| {label} | " + " | ".join(row) + " |")
     return "\n".join(lines)
 
 
@@ -227,11 +256,36 @@ def cross_validate(runner: Runner, base: TrackingConfig) -> str:
         lines.append(
             f"  {t} held-out TrackEval 2D: MOTA {100 * c.mota:.2f}, HOTA {h.hota:.3f}, IDSW {c.idsw}"
         )
+        lines += _cv_offline(runner, base, t, names, chosen)
         everything = {k: total(v) for k, v in per.items()}
         top = sorted(everything, key=lambda k: -(everything[k][0].mota + everything[k][1].hota))[:5]
         for k in top:
             lines.append(f"    all ten, {dict(zip(names, k, strict=True))}: {cells(*everything[k])}")
     return "\n".join(lines)
+
+
+def _cv_offline(runner: Runner, base: TrackingConfig, t: str, names: list[str], chosen: list) -> list[str]:
+    """The offline output's gap (CV_OFFLINE_GAP), per fold on the nine others, after its online choice."""
+    scored: dict[tuple, dict[int, dict[str, tuple[Clear, Hota]]]] = {}
+    for combo in set(chosen):  # each fold's online choice, tracked once, every gap scored on it
+        values = dict(zip(names, combo, strict=True))
+        cfg = base.model_copy(update={"image_box_assignment": values.pop("image_box_assignment")})
+        cfg = with_entry(cfg, t, **values)
+        reports = {s: runner.reports(cfg, t, s) for s in runner.seqs}
+        scored[combo] = {
+            g: {s: runner.run(cfg, t, s, g, reports[s]) for s in runner.seqs} for g in CV_OFFLINE_GAP
+        }
+    held, gaps = {}, []
+    for s, combo in zip(runner.seqs, chosen, strict=True):
+        score = {g: total(v, s) for g, v in scored[combo].items()}
+        g = max(score, key=lambda k: score[k][0].mota + score[k][1].hota)
+        held[s] = scored[combo][g][s]
+        gaps.append(g)
+    c, h = total(held)
+    return [
+        f"  {t} offline output, gap chosen per fold {gaps}: held-out TrackEval 2D: "
+        f"MOTA {100 * c.mota:.2f}, HOTA {h.hota:.3f}, IDSW {c.idsw}"
+    ]
 
 
 def bounds(data: Path, seqs) -> str:
@@ -314,6 +368,8 @@ def switches(runner: Runner, cfg: TrackingConfig, type_name: str = "Car") -> str
                     for x in d
                 ]
                 add(f"old track {near[0]}, new track {near[1]} from the object")
+                if f - f_a > 1:
+                    add(f"  of those after a gap: old track {near[0]}, new track {near[1]}")
             last[g] = (h, f)
             had.setdefault(g, set()).add(h)
     lines = [f"{type_name}: {n} identity switches (TrackEval 2D)"]
@@ -331,7 +387,7 @@ def main() -> None:
     ap.add_argument(
         "--switches",
         action="store_true",
-        help="where the car identity switches come from (defaults, paper matching)",
+        help="where the car identity switches come from (the former defaults, then the defaults)",
     )
     args = ap.parse_args()
     seqs = args.seqs or sorted(p.stem for p in (args.data / "calib").glob("*.txt"))
@@ -342,8 +398,7 @@ def main() -> None:
         runner = Runner(args.data, seqs)
         if args.switches:
             cfg = TrackingConfig()
-            print(switches(runner, with_entry(cfg, "Car", matching="paper", min_hits=2, max_coast=5,
-                                              new_track_max_speed_mps=None)))  # fmt: skip
+            print(switches(runner, with_entry(cfg, "Car", image_box_min_own_iou=None, image_link=False)))
             print(switches(runner, cfg))
         if args.ablation:
             print(ablation(runner))

@@ -102,13 +102,13 @@ tracking:
       # a track is reported only while the mean score of the lidar detections that measured it is at least this (detector units); null reports all
       report_min_score: null
       # m/s, speed a track measured only at its birth may have: a second 3D pass matches such tracks to the detections left within gate_3d_b_m + this x frame time; null = the paper's (a new track's velocity is zero, its gate gate_3d_b_m)
-      new_track_max_speed_mps: 30.0
+      new_track_max_speed_mps: null
       # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
       matching: max_weight
       # with image_box_assignment iou, an image box that another track's projected 3D box overlaps by at least this IoU goes to this track only if its own projected 3D box overlaps it as much; null = any track the associations or its last box tie to it may take it (unitless)
-      image_box_min_own_iou: null
+      image_box_min_own_iou: 0.3
       # a track the 3D pass left unmeasured and a lidar detection it left free that match the same image box are paired: the detection measures the track (not the paper's: false)
-      image_link: false
+      image_link: true
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.2
       # AB3DMOT min_hits (count)
@@ -147,7 +147,7 @@ tracking:
       # Hungarian matching of this class's tracks (and, for the lidar-image pair, detections): paper = as many gated pairs as possible, then the least total distance; max_weight = the largest total of (gate - distance), so one close pair is not traded for two far ones in a crowd
       matching: paper
       # with image_box_assignment iou, an image box that another track's projected 3D box overlaps by at least this IoU goes to this track only if its own projected 3D box overlaps it as much; null = any track the associations or its last box tie to it may take it (unitless)
-      image_box_min_own_iou: null
+      image_box_min_own_iou: 0.3
       # a track the 3D pass left unmeasured and a lidar detection it left free that match the same image box are paired: the detection measures the track (not the paper's: false)
       image_link: false
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
