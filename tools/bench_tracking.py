@@ -398,7 +398,8 @@ def main() -> None:
         runner = Runner(args.data, seqs)
         if args.switches:
             cfg = TrackingConfig()
-            print(switches(runner, with_entry(cfg, "Car", image_box_min_own_iou=None, image_link=False)))
+            former = {"image_box_min_own_iou": None, "image_link": False, "new_track_max_speed_mps": 30.0}
+            print(switches(runner, with_entry(cfg, "Car", **former)))
             print(switches(runner, cfg))
         if args.ablation:
             print(ablation(runner))
