@@ -1,6 +1,7 @@
 """Benchmark: rugslam's LIO loop against KISS-ICP on the simulated scenarios, side by side.
 
     python tools/bench_lio.py [--scenarios sim00 sim01 sim02] [--duration S] [--work DIR] [--config FILE]
+                              [--no-kiss] [--poses DIR]
 
 Each scenario is simulated into ``--work`` (once; kept for the next run), then its bag is read
 once and every frame is given to both estimators, so they see exactly the same sweeps. Reported
@@ -11,7 +12,9 @@ decoding is timed separately): per wall second, and per second of the estimator'
 the mean milliseconds of each stage (wall).
 KISS-ICP (``pip install 'kiss-icp>=1.3'``, a benchmark-only dependency) runs with its default
 configuration (voxel size max_range / 100 = 1 m, as its own loader sets it), one thread, the
-same range limits as rugslam, deskewing with its constant-velocity model.
+same range limits as rugslam, deskewing with its constant-velocity model. ``--no-kiss``
+leaves it out (rugslam alone, e.g. to compare two configs); ``--poses DIR`` writes rugslam's
+poses as ``DIR/<scenario>_tum.txt`` (to check that a change leaves them byte-identical).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from rugslam.config import Config, load_config
 from rugslam.errors import RugslamError
 from rugslam.eval.trajectory import evaluate
 from rugslam.io.bag_reader import open_bag
-from rugslam.io.poses import read_tum
+from rugslam.io.poses import read_tum, write_tum
 from rugslam.pipeline import Pipeline
 from rugslam.slam.odometry import STAGES
 from rugslam.threads import single_threaded_blas
@@ -58,7 +61,10 @@ def kiss_icp(cfg: Config):
     return KissICP(config)
 
 
-def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
+def bench(
+    recording: Path, cfg: Config, kiss_too: bool = True
+) -> tuple[dict[str, dict[str, float]], Trajectory]:
+    """Rows per method (see the module doc) and rugslam's trajectory."""
     gt = read_tum(recording / "ground_truth" / "lidar_poses_tum.txt")
     stamps, kiss_poses, stage_ms = [], [], []
     wall = {"rugslam": 0.0, "kiss-icp": 0.0, "decode": 0.0}
@@ -66,7 +72,7 @@ def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
     with open_bag(recording / "bag") as bag, single_threaded_blas():  # as rugslam map runs
         pipeline = Pipeline.from_bag(bag, cfg, objects=False)
         odometry = pipeline.odometry
-        kiss = kiss_icp(cfg)
+        kiss = kiss_icp(cfg) if kiss_too else None
         frames = pipeline.frames(bag)
         while True:
             t0 = time.perf_counter()
@@ -77,7 +83,9 @@ def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
             c1 = time.thread_time()
             result = odometry.process(frame)  # the odometry alone: no detection, no cleaning
             t2, c2 = time.perf_counter(), time.thread_time()
-            kiss.register_frame(frame.sweep.xyz, frame.sweep.time.astype(np.float64))
+            if kiss is not None:
+                kiss.register_frame(frame.sweep.xyz, frame.sweep.time.astype(np.float64))
+                kiss_poses.append(kiss.last_pose.copy())
             t3, c3 = time.perf_counter(), time.thread_time()
             wall["decode"] += t1 - t0
             wall["rugslam"] += t2 - t1
@@ -85,13 +93,11 @@ def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
             cpu["rugslam"] += c2 - c1
             cpu["kiss-icp"] += c3 - c2
             stamps.append(frame.sweep.stamp_ns)
-            kiss_poses.append(kiss.last_pose.copy())
             stage_ms.append([result.timing_ms[s] for s in STAGES])
     n = len(stamps)
-    estimates = {
-        "rugslam": odometry.trajectory(),
-        "kiss-icp": Trajectory(np.array(stamps, np.int64), np.array(kiss_poses)),
-    }
+    estimates = {"rugslam": odometry.trajectory()}
+    if kiss is not None:
+        estimates["kiss-icp"] = Trajectory(np.array(stamps, np.int64), np.array(kiss_poses))
     rows = {}
     T_imu_lidar = pipeline.plan.T_imu_lidar if pipeline.plan.T_imu_lidar is not None else np.eye(4)
     for name, est in estimates.items():
@@ -115,7 +121,7 @@ def bench(recording: Path, cfg: Config) -> dict[str, dict[str, float]]:
     rows["rugslam"]["decode_ms"] = 1e3 * wall["decode"] / n
     rows["rugslam"]["keyframes"] = len(odometry.keyframe_list)
     rows["rugslam"]["loops"] = len(odometry.loop_closures)
-    return rows
+    return rows, estimates["rugslam"]
 
 
 def best_reference_time(est: Trajectory, recording: Path, T_imu_lidar: np.ndarray):
@@ -162,6 +168,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--config", type=Path, default=None, help="a config YAML for rugslam (default: the defaults)"
     )
+    parser.add_argument("--no-kiss", action="store_true", help="rugslam alone, without KISS-ICP beside it")
+    parser.add_argument(
+        "--poses", type=Path, default=None, help="write rugslam's poses here (TUM, one per scenario)"
+    )
     args = parser.parse_args(argv)
     try:
         cfg = load_config(args.config)
@@ -171,11 +181,16 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     for scenario in args.scenarios:
         recording = simulate(scenario, args.work, args.duration)
-        results[scenario] = bench(recording, cfg)
-        r, k = results[scenario]["rugslam"], results[scenario]["kiss-icp"]
+        results[scenario], trajectory = bench(recording, cfg, kiss_too=not args.no_kiss)
+        if args.poses is not None:
+            args.poses.mkdir(parents=True, exist_ok=True)
+            write_tum(args.poses / f"{scenario}_tum.txt", trajectory)
+        r = results[scenario]["rugslam"]
+        kiss = results[scenario].get("kiss-icp")
         print(
-            f"{scenario}: rugslam ATE {r['ate']:.3f} m, KISS-ICP ATE {k['ate']:.3f} m, "
-            f"{r['keyframes']} keyframes, {r['loops']} loops, bag decoding {r['decode_ms']:.1f} ms/sweep",
+            f"{scenario}: rugslam ATE {r['ate']:.3f} m"
+            + (f", KISS-ICP ATE {kiss['ate']:.3f} m" if kiss is not None else "")
+            + f", {r['keyframes']} keyframes, {r['loops']} loops, bag decoding {r['decode_ms']:.1f} ms/sweep",
             file=sys.stderr,
         )
     print(table(results))
