@@ -171,6 +171,23 @@ def test_local_map_caps_voxels_and_crops_to_radius():
     np.testing.assert_array_equal(local.points, [[5.5, 0.0, 0.0]])
 
 
+def test_local_map_insertion_equals_merging_and_capping_anew():
+    """Incremental insertion gives the same points, in the same order, as capping the whole
+    merged map again at every insertion (the older way)."""
+    rng = np.random.default_rng(7)
+    local = LocalMap(voxel_m=0.5, max_points_per_voxel=4, radius_m=12.0)
+    reference = np.zeros((0, 3))
+    for step in range(6):
+        robot = np.array([2.0 * step, 0.0, 0.0])
+        new = np.concatenate([rng.uniform(-8, 8, (3000, 3)) + robot, np.repeat(robot[None] + 1.1, 30, 0)])
+        local.add(new, robot)
+        merged = np.concatenate([reference, new])
+        merged = merged[first_per_voxel(voxel_keys(merged, 0.5), 4)]
+        reference = merged[np.sum((merged - robot) ** 2, axis=1) <= 12.0**2]
+        np.testing.assert_array_equal(local.points, reference)
+    assert 0 < len(local) < 6 * 3030
+
+
 def test_one_per_voxel_keeps_the_first_point_of_each_voxel():
     """The unstable-sort downsampling keeps exactly the points the stable-sort version keeps."""
     rng = np.random.default_rng(3)
