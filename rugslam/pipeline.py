@@ -209,7 +209,9 @@ class Pipeline:
         )
 
     def frames(self, bag: BagReader) -> Iterator[Frame]:
-        """The bag's frames (sweep + IMU since the last one) for the planned topics."""
+        """The bag's frames (sweep + IMU since the last one) for the planned topics, each with
+        the odometry's per-sweep preparation done as it is read (in the reading thread when
+        prefetched, as ``run_map`` does: :meth:`rugslam.slam.odometry.Odometry.prepare`)."""
         if self.plan is None:
             raise RugslamError("this pipeline was not planned from a bag: build it with Pipeline.from_bag")
         io = self.cfg.io
@@ -217,7 +219,8 @@ class Pipeline:
         units = SensorUnits(io.point_time_scale, io.imu_gyro_scale, io.imu_accel_scale, offset_ns)
         t = self.plan.topics
         camera = t.camera if self.camera is not None else None  # images are decoded only where detected
-        return iter_frames(bag, t.lidar, t.imu, camera, io.max_image_offset_s, io.max_latency_s, units)
+        frames = iter_frames(bag, t.lidar, t.imu, camera, io.max_image_offset_s, io.max_latency_s, units)
+        return self.odometry.prepared(frames)
 
     def step(self, frame: Frame) -> FrameResult:
         """One sweep through every stage."""

@@ -8,8 +8,10 @@ The bag is read and every frame is given to the odometry alone (``Odometry.proce
 wrapped with a timer of the calling thread's CPU time (``time.thread_time``), so other jobs on a
 shared machine do not inflate them; times are inclusive (a probe inside another counts in both). Printed: one
 row per probe (calls, CPU ms per sweep, ms per call, share of the main thread's CPU time), then
-the totals: decoding (in the reading thread's CPU), the main thread's CPU, the process's CPU,
-wall time and the load average, as sweeps per CPU second and per wall second.
+the totals: decoding and the odometry's per-sweep preparation (``Odometry.prepare``: what
+``rugslam map`` does in its reading thread, :mod:`rugslam.io.prefetch`; here timed on the main
+thread, apart), the main thread's CPU without them (what bounds a 2-core run), the process's
+CPU, wall time and the load average, as sweeps per CPU second and per wall second.
 
 ``--cprofile K`` also prints cProfile's K functions with the most own time (wall clock).
 ``--blas-threads library`` lets numpy's BLAS start its own threads (rugslam map runs with one,
@@ -42,8 +44,9 @@ from rugslam.threads import single_threaded_blas
 #: name into another module are probed there (``rugslam.slam.odometry:one_per_voxel``).
 PROBES: list[tuple[str, str]] = [
     ("estimate", "rugslam.slam.odometry:Odometry.estimate"),
-    ("  valid mask", "rugslam.slam.odometry:Odometry._valid_mask"),
-    ("  voxel downsample", "rugslam.slam.odometry:one_per_voxel"),
+    ("sweep preparation (reading thread)", "rugslam.slam.odometry:prepare_sweep"),
+    ("  source downsample", "rugslam.slam.preparation:one_per_voxel"),
+    ("  voxel downsample (keyframes)", "rugslam.slam.odometry:one_per_voxel"),
     ("  predict (IMU)", "rugslam.slam.odometry:Odometry._predict"),
     ("  motion (IMU propagation)", "rugslam.slam.odometry:Odometry._motion"),
     ("  deskew apply", "rugslam.slam.deskew:SweepMotion.apply"),
@@ -186,7 +189,8 @@ def profile(path: Path, cfg: Config, objects: bool, max_frames: int | None, cpro
     load = os.getloadavg()
     lines += [
         "",
-        f"decoding (main-thread CPU): {1e3 * decode_s / sweeps:.1f} ms/sweep",
+        f"decoding + sweep preparation (the reading thread's work in rugslam map): "
+        f"{1e3 * decode_s / sweeps:.1f} ms/sweep",
         f"stages (main-thread CPU, decoding excluded): {1e3 * stages / sweeps:.1f} ms/sweep "
         f"= {sweeps / stages:.1f} sweeps per CPU s",
         f"process CPU (all threads, decoding included): {1e3 * cpu / sweeps:.1f} ms/sweep",

@@ -29,6 +29,8 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Iterator
+from contextlib import closing
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
@@ -44,6 +46,7 @@ from rugslam.slam.imu_bridge import ImuBridge
 from rugslam.slam.keyframes import Keyframe, KeyframePolicy, Keyframes
 from rugslam.slam.localmap import LocalMap
 from rugslam.slam.loop_closure import LoopClosure, LoopDetector
+from rugslam.slam.preparation import PreparedFrame, PreparedSweep, prepare_sweep, valid_points
 from rugslam.slam.registration import (
     AdaptiveThreshold,
     Registration,
@@ -232,8 +235,10 @@ class Odometry:
         if self._sweeps and sweep.stamp_ns <= self._sweeps[-1].stamp_ns:
             raise OdometryError(f"sweep at {sweep.stamp_ns} ns is not after the previous one")
         t0 = _timer()
-        valid, times_all = self._valid_mask(sweep)
-        xyz_all = np.asarray(sweep.xyz, dtype=np.float64)[valid]
+        prep = frame.prepared if isinstance(frame, PreparedFrame) else None
+        if prep is None or not prep.fits(sweep):  # not prepared ahead (or changed since): here
+            prep = self._prepare(sweep)
+        valid, times_all, xyz_all = prep.valid, prep.times_s, prep.xyz
         imu = self._imu.window(frame.imu, sweep.stamp_ns) if self.use_imu else ImuSamples.empty()
         deskew = self._deskews and len(imu) > 0  # never from a constant-velocity guess (see __init__)
         if self._nav is None:
@@ -244,11 +249,12 @@ class Odometry:
             self._period_s = (sweep.stamp_ns - self._sweeps[-1].stamp_ns) / NS_PER_S
             T_pred, v_pred, T_imu = self._predict(sweep.stamp_ns, imu)
         xyz_reg, times_reg = xyz_all, times_all  # what registration and the local map see
+        keep = prep.source_keep  # one per source voxel, before deskewing: own times
         if movers is not None and len(movers) and len(xyz_all):
             boxes = transform_boxes(movers, np.linalg.inv(T_pred))  # lidar frame, predicted pose
             static = ~points_in_any_box(xyz_all, boxes, self.slam.mover_margin_m)
             xyz_reg, times_reg = xyz_all[static], times_all[static]
-        keep = one_per_voxel(xyz_reg, self.source_settings.voxel_m)  # before deskewing: own times
+            keep = one_per_voxel(xyz_reg, self.source_settings.voxel_m)
         xyz, times = xyz_reg[keep], times_reg[keep]
 
         # deskew: all points to the lidar frame at the sweep start
@@ -312,18 +318,35 @@ class Odometry:
 
     # -- steps -------------------------------------------------------------------------
 
-    def _valid_mask(self, sweep: Sweep) -> tuple[np.ndarray, np.ndarray]:
-        """Which input points are usable (finite, within the range limits, timed) and their
-        times (s after the start; from the column angle, with a warning, when the sweep has no
-        time field)."""
-        xyz = np.asarray(sweep.xyz, dtype=np.float64)
-        r2 = np.einsum("ij,ij->i", xyz, xyz)  # NaN for a NaN point, so the range test drops it
-        ok = (r2 >= self.slam.min_range_m**2) & (r2 <= self.slam.max_range_m**2)
-        if sweep.time is None:
-            return ok, self._untimed(sweep, ok)
-        times = np.asarray(sweep.time, dtype=np.float64)
-        ok &= np.isfinite(times)
-        return ok, times[ok]
+    def prepare(self, frame: Frame) -> PreparedFrame:
+        """``frame`` with the part of its work that needs the sweep alone done (usable points,
+        their times, the registered subset: :mod:`rugslam.slam.preparation`). Safe to call
+        from another thread (it reads the config only), e.g. the one that decodes the bag
+        ahead, so that :meth:`estimate` starts from it."""
+        s = self.slam
+        prepared = prepare_sweep(frame.sweep, s.min_range_m, s.max_range_m, self.source_settings.voxel_m)
+        return PreparedFrame(frame.sweep, frame.imu, frame.image, prepared)
+
+    def prepared(self, frames: Iterator[Frame]) -> Iterator[PreparedFrame]:
+        """``frames``, each through :meth:`prepare` as it is drawn; closing this closes ``frames``
+        (an open bag's reader)."""
+        with closing(frames):
+            for frame in frames:
+                yield self.prepare(frame)
+
+    def _prepare(self, sweep: Sweep) -> PreparedSweep:
+        """The preparation in this thread; a sweep without a time field is timed here (column
+        angle, with a warning, or not at all: see :meth:`_untimed`)."""
+        s = self.slam
+        prepared = prepare_sweep(sweep, s.min_range_m, s.max_range_m, self.source_settings.voxel_m)
+        if prepared is not None:
+            return prepared
+        valid, _ = valid_points(sweep, s.min_range_m, s.max_range_m)
+        xyz = np.asarray(sweep.xyz, dtype=np.float64)[valid]
+        times = self._untimed(sweep, valid)
+        return PreparedSweep(
+            sweep, sweep.xyz, sweep.time, valid, xyz, times, one_per_voxel(xyz, self.source_settings.voxel_m)
+        )
 
     def _untimed(self, sweep: Sweep, ok: np.ndarray) -> np.ndarray:
         """Times (s) of a sweep's ``ok`` points when it has no time field: the column angle for
