@@ -9,6 +9,8 @@ lidar-only (no deskewing) ATE 0.025 m.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from odometry_sim import small_recording
@@ -170,6 +172,22 @@ def test_bad_sweeps_and_imu_gaps_keep_the_loop_going(frames, gt):
     assert not results[30].registered and results[30].num_points == 0
     assert results[20].registered and results[41].registered
     assert evaluate(odometry.trajectory(), gt).ate.rmse < 0.04
+
+
+def test_prepared_frames_give_the_same_poses_and_a_stale_preparation_is_redone(frames):
+    """Preparing a frame ahead (as the reading thread does) changes nothing; a sweep replaced
+    after its frame was prepared is prepared again, not registered from the old arrays."""
+    frame_list, T_imu_lidar = frames
+    ahead, here = Odometry(Config().slam, T_imu_lidar), Odometry(Config().slam, T_imu_lidar)
+    for f in frame_list[:4]:
+        a, b = ahead.process(ahead.prepare(f)), here.process(f)
+        np.testing.assert_array_equal(a.T_map_lidar, b.T_map_lidar)
+        assert a.num_source == b.num_source
+    f = frame_list[4]
+    half = Sweep(f.sweep.stamp_ns, f.sweep.xyz[::2], f.sweep.time[::2], None, None, f.sweep.frame_id)
+    stale = dataclasses.replace(ahead.prepare(f), sweep=half)  # prepared for the whole sweep
+    assert not stale.prepared.fits(half)
+    assert ahead.process(stale).num_points == here.process(Frame(half, f.imu)).num_points < len(f.sweep)
 
 
 def test_sweeps_out_of_order_are_refused(frames):
