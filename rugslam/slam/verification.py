@@ -103,8 +103,11 @@ class Outcome:
         return self.verified.registration if self.ok and self.verified is not None else None
 
 
-#: points of a sweep the check looks at (evenly spread over the sweep), neighbours per local plane
-CHECK_POINTS = 2000
+#: points of a sweep the check looks at (evenly spread over the sweep), neighbours per local plane.
+#: The neighbour search is most of the check's time; 1000 points give the fraction to about
+#: 1.4 points in a hundred (binomial, at 0.75), against a bar some 20 points below the sweeps'
+#: median, and leave the decisions on the test recordings as 2000 did (identical poses).
+CHECK_POINTS = 1000
 PLANE_NEIGHBORS = 6
 
 
