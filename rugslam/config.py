@@ -210,6 +210,18 @@ class SlamConfig(Section):
     source_voxel_m: float = Field(
         0.5, gt=0, description="m, voxel size the odometry downsamples each sweep to before registering it"
     )
+    vgicp_context_keyframes: int = Field(
+        0,
+        ge=0,
+        description="count, vgicp: a keyframe's covariances are estimated together with this many "
+        "previous keyframes' points (0 = its own sweep alone)",
+    )
+    target_rebuild_keyframes: int = Field(
+        1,
+        ge=1,
+        description="count, gicp: the registration target is rebuilt from the local map every this "
+        "many keyframes (1 = at each; its covariances and k-d tree cost grows with the map)",
+    )
     registration_neighbors: int = Field(10, ge=5, description="points per local covariance estimate (count)")
     registration_max_iterations: int = Field(30, ge=1, description="Gauss-Newton iterations at most (count)")
     map_voxel_m: float = Field(0.5, gt=0, description="m, voxel size of the hashed local map")

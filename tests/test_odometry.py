@@ -87,6 +87,33 @@ def test_vgicp_registers_to_the_incremental_voxel_map(frames, gt):
     assert np.degrees(errors.rpe_rot.rmse) < 0.15
 
 
+def test_gicp_target_rebuilt_every_few_keyframes(frames, gt):
+    """slam.target_rebuild_keyframes 3: the GICP target is rebuilt at every third keyframe (or
+    when the local map moved), every keyframe still joins the local map, the GICP bounds hold."""
+
+    class Watched(Odometry):
+        def _update_map(self) -> None:
+            before, points = self._target, len(self._local)
+            super()._update_map()
+            self.rebuilt.append(self._target is not before)
+            self.grew.append(len(self._local) != points)
+
+    cfg = Config()
+    cfg.slam.target_rebuild_keyframes = 3
+    frame_list, T_imu_lidar = frames
+    odometry = Watched(cfg.slam, T_imu_lidar)
+    odometry.rebuilt, odometry.grew = [], []
+    for frame in frame_list:
+        odometry.process(frame)
+    rebuilt = odometry.rebuilt
+    assert rebuilt[0] and all(odometry.grew)
+    assert len(rebuilt) / 3 <= sum(rebuilt) < len(rebuilt), rebuilt
+    errors = evaluate(odometry.trajectory(), gt)
+    assert errors.ate.rmse < 0.025
+    assert errors.rpe_trans.rmse < 0.015
+    assert np.degrees(errors.rpe_rot.rmse) < 0.15
+
+
 def test_keyframes_hold_the_solved_poses(lio):
     """The bulk refresh after each solve (one read of every pose) keeps every keyframe at the
     graph's pose, as reading them one by one would."""

@@ -188,6 +188,28 @@ def test_local_map_insertion_equals_merging_and_capping_anew():
     assert 0 < len(local) < 6 * 3030
 
 
+def test_voxel_target_estimates_covariances_with_the_previous_keyframes():
+    """vgicp_context_keyframes 1: a keyframe goes in together with the one before it (its
+    covariances estimated on both), which is what inserting the union by hand gives."""
+    settings = RegistrationSettings(method="vgicp", voxel_m=0.25, vgicp_voxel_m=0.5)
+    moved = np.eye(4)
+    moved[:3, 3] = [0.3, -0.2, 0.0]
+    first, second = _yard(0), _yard(1)
+    with_context = VoxelTarget(settings, horizon=5, context=1)
+    with_context.insert(first, np.eye(4))
+    with_context.insert(second, moved)
+    by_hand = VoxelTarget(settings, horizon=5)
+    by_hand.insert(first, np.eye(4))
+    by_hand.insert(np.concatenate([transform_points(moved, second), first]), np.eye(4))
+    order_a, order_b = np.lexsort(with_context.xyz.T), np.lexsort(by_hand.xyz.T)
+    np.testing.assert_allclose(with_context.xyz[order_a], by_hand.xyz[order_b], atol=1e-9)
+    alone = VoxelTarget(settings, horizon=5)
+    alone.insert(first, np.eye(4))
+    alone.insert(second, moved)
+    assert len(alone) == len(with_context)  # the same voxels, weighted otherwise
+    assert not np.allclose(alone.xyz[np.lexsort(alone.xyz.T)], with_context.xyz[order_a], atol=1e-6)
+
+
 def test_one_per_voxel_keeps_the_first_point_of_each_voxel():
     """The unstable-sort downsampling keeps exactly the points the stable-sort version keeps."""
     rng = np.random.default_rng(3)

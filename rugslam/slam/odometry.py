@@ -194,8 +194,10 @@ class Odometry:
         # keyframe); a voxel no keyframe of the last map_radius_m of travel touched is dropped.
         # GICP: the target is rebuilt from the local map at every keyframe (the older way).
         self._horizon = max(1, math.ceil(slam.map_radius_m / slam.keyframe_distance_m))
-        self._voxels = VoxelTarget(self.settings, self._horizon) if self.settings.method == "vgicp" else None
+        self._voxels = self._voxel_target() if self.settings.method == "vgicp" else None
         self._target: Target | VoxelTarget | None = None
+        self._unbuilt = 0  # GICP: keyframes added to the local map since the target was built
+        self._moved = False  # GICP: the local map was rebuilt since the target was built
         self._sweeps: list[_Sweep] = []
         self._stamps = _Stamps()
         self._mapped_at: dict[int, np.ndarray] = {}  # keyframe -> its position when put in the map
@@ -511,7 +513,14 @@ class Odometry:
             self._target = self._voxels if len(self._voxels) >= MIN_POINTS else None
             return
         self._local.add(kf.points_in_map(), kf.position)
-        self._target = Target(self._local.points, self.settings) if len(self._local) >= MIN_POINTS else None
+        self._unbuilt += 1
+        # the rebuild (covariances and a k-d tree over the whole local map) may wait for a few
+        # keyframes (slam.target_rebuild_keyframes): the map within map_radius_m changes by one
+        # keyframe's edge at a time; never after the local map itself was rebuilt (moved)
+        if self._target is None or self._unbuilt >= self.slam.target_rebuild_keyframes or self._moved:
+            enough = len(self._local) >= MIN_POINTS
+            self._target = Target(self._local.points, self.settings) if enough else None
+            self._unbuilt, self._moved = 0, False
 
     def _map_cloud(self, kf: Keyframe) -> np.ndarray:
         """A keyframe's registration points within ``map_radius_m`` of it (lidar frame): the
@@ -528,13 +537,17 @@ class Odometry:
         near = [i for i in sorted(self._keyframes.within(position, self.slam.map_radius_m)) if i != newest]
         self._mapped_at = {i: self._keyframes[i].position.copy() for i in near}
         if self._voxels is not None:  # the last horizon's keyframes near the robot, oldest first
-            self._voxels = VoxelTarget(self.settings, self._horizon)
+            self._voxels = self._voxel_target()
             for i in near[-self._horizon :]:
                 kf = self._keyframes[i]
                 self._voxels.insert(self._map_cloud(kf), kf.T_map_lidar, refresh=False)
             return  # _update_map inserts the newest keyframe and refreshes the tree
         self._local = LocalMap(self.slam.map_voxel_m, self.slam.map_points_per_voxel, self.slam.map_radius_m)
         self._local.add(self._keyframes.submap(near), position)  # oldest first: they win full voxels
+        self._moved = True
+
+    def _voxel_target(self) -> VoxelTarget:
+        return VoxelTarget(self.settings, self._horizon, self.slam.vgicp_context_keyframes)
 
     def _is_keyframe(self, stamp_ns: int, T: np.ndarray, reg: Registration | None, num_source: int) -> bool:
         if not self._keyframes:

@@ -22,9 +22,12 @@ than the map itself, so it is cheap to rebuild per keyframe) and :attr:`xyz` the
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 import small_gicp
 
+from rugslam.geometry import transform_points
 from rugslam.slam.registration import RegistrationError, RegistrationSettings
 
 
@@ -33,7 +36,7 @@ class VoxelTarget:
     :class:`rugslam.slam.registration.Target`: ``settings``, ``voxels``, ``tree``, ``xyz``,
     ``len``)."""
 
-    def __init__(self, settings: RegistrationSettings, horizon: int):
+    def __init__(self, settings: RegistrationSettings, horizon: int, context: int = 0):
         if settings.method != "vgicp":
             raise RegistrationError(f"a voxel target registers with vgicp, not {settings.method}")
         self.settings = settings
@@ -43,6 +46,9 @@ class VoxelTarget:
         self.tree: small_gicp.KdTree | None = None
         self._xyz = np.zeros((0, 3))
         self._cloud: small_gicp.PointCloud | None = None  # the tree's points, kept alive with it
+        # the last `context` insertions' points (map frame): a new keyframe's covariances are
+        # estimated together with them (see insert)
+        self._context: deque[np.ndarray] = deque(maxlen=max(int(context), 0))
 
     def __len__(self) -> int:
         """Voxels in the map."""
@@ -62,11 +68,23 @@ class VoxelTarget:
         """
         points = np.ascontiguousarray(np.asarray(points_lidar, dtype=np.float64)[:, :3])
         points = points[np.all(np.isfinite(points), axis=1)]
+        T = np.asarray(T_map_lidar, dtype=np.float64)
+        if self._context.maxlen:
+            # one sweep samples far surfaces in rings a metre apart, so the neighbours of a far
+            # point lie along its ring and its covariance's plane is a guess; estimated together
+            # with the previous keyframes' points, the surface is sampled from several places,
+            # as the GICP target's merged map samples it. Those points go in again with the new
+            # ones: every keyframe is inserted context + 1 times, so the voxel means keep
+            # weighting the keyframes alike.
+            here = transform_points(T, points)
+            points = np.concatenate([here, *self._context])
+            self._context.append(here)
+            T = np.eye(4)
         if len(points) >= self.settings.neighbors:
             cloud = small_gicp.PointCloud(points)
             tree = small_gicp.KdTree(cloud, num_threads=self.settings.num_threads)
             small_gicp.estimate_covariances(cloud, tree, self.settings.neighbors, self.settings.num_threads)
-            self.voxels.insert(cloud, np.asarray(T_map_lidar, dtype=np.float64))
+            self.voxels.insert(cloud, T)
         if refresh:
             self.refresh()
 
