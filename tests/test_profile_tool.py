@@ -20,5 +20,11 @@ def test_profile_times_every_odometry_stage(tmp_path_factory):
     missing = text.partition("not probed (not found):")[2]
     assert "rugslam.slam" not in missing, missing
     rows = text.replace("&nbsp;", "")
-    for stage in ("estimate", "source downsample", "register + verify", "commit", "small_gicp.align"):
+    for stage in (
+        "estimate",
+        "source downsample (reading thread)",
+        "register + verify",
+        "commit",
+        "small_gicp.align",
+    ):
         assert f"| {stage} | " in rows, stage

@@ -45,7 +45,7 @@ from rugslam.threads import single_threaded_blas
 PROBES: list[tuple[str, str]] = [
     ("estimate", "rugslam.slam.odometry:Odometry.estimate"),
     ("sweep preparation (reading thread)", "rugslam.slam.odometry:prepare_sweep"),
-    ("  source downsample", "rugslam.slam.preparation:one_per_voxel"),
+    ("  source downsample (reading thread)", "rugslam.slam.preparation:one_per_voxel"),
     ("  voxel downsample (keyframes)", "rugslam.slam.odometry:one_per_voxel"),
     ("  predict (IMU)", "rugslam.slam.odometry:Odometry._predict"),
     ("  motion (IMU propagation)", "rugslam.slam.odometry:Odometry._motion"),
@@ -182,9 +182,11 @@ def profile(path: Path, cfg: Config, objects: bool, max_frames: int | None, cpro
     for label, _ in PROBES:
         if label in probes.calls:
             s, n = probes.cpu_s[label], probes.calls[label]
+            # the reading thread's work is counted with decoding, not in the stages' total
+            share = "in decoding" if "(reading thread)" in label else f"{100 * s / stages:.1f} %"
             lines.append(
                 f"| {label.replace(' ', '&nbsp;', len(label) - len(label.lstrip()))} | {n} | "
-                f"{1e3 * s / sweeps:.2f} | {1e3 * s / n:.2f} | {100 * s / stages:.1f} % |"
+                f"{1e3 * s / sweeps:.2f} | {1e3 * s / n:.2f} | {share} |"
             )
     load = os.getloadavg()
     lines += [
