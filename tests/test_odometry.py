@@ -9,6 +9,8 @@ lidar-only (no deskewing) ATE 0.025 m.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from odometry_sim import small_recording
@@ -80,6 +82,33 @@ def test_vgicp_registers_to_the_incremental_voxel_map(frames, gt):
     vgicp = run(frames, registration_method="vgicp")
     assert isinstance(vgicp._target, VoxelTarget) and len(vgicp._target) > 1000
     errors = evaluate(vgicp.trajectory(), gt)
+    assert errors.ate.rmse < 0.025
+    assert errors.rpe_trans.rmse < 0.015
+    assert np.degrees(errors.rpe_rot.rmse) < 0.15
+
+
+def test_gicp_target_rebuilt_every_few_keyframes(frames, gt):
+    """slam.target_rebuild_keyframes 3: the GICP target is rebuilt at every third keyframe (or
+    when the local map moved), every keyframe still joins the local map, the GICP bounds hold."""
+
+    class Watched(Odometry):
+        def _update_map(self) -> None:
+            before, points = self._target, len(self._local)
+            super()._update_map()
+            self.rebuilt.append(self._target is not before)
+            self.grew.append(len(self._local) != points)
+
+    cfg = Config()
+    cfg.slam.target_rebuild_keyframes = 3
+    frame_list, T_imu_lidar = frames
+    odometry = Watched(cfg.slam, T_imu_lidar)
+    odometry.rebuilt, odometry.grew = [], []
+    for frame in frame_list:
+        odometry.process(frame)
+    rebuilt = odometry.rebuilt
+    assert rebuilt[0] and all(odometry.grew)
+    assert len(rebuilt) / 3 <= sum(rebuilt) < len(rebuilt), rebuilt
+    errors = evaluate(odometry.trajectory(), gt)
     assert errors.ate.rmse < 0.025
     assert errors.rpe_trans.rmse < 0.015
     assert np.degrees(errors.rpe_rot.rmse) < 0.15
@@ -170,6 +199,22 @@ def test_bad_sweeps_and_imu_gaps_keep_the_loop_going(frames, gt):
     assert not results[30].registered and results[30].num_points == 0
     assert results[20].registered and results[41].registered
     assert evaluate(odometry.trajectory(), gt).ate.rmse < 0.04
+
+
+def test_prepared_frames_give_the_same_poses_and_a_stale_preparation_is_redone(frames):
+    """Preparing a frame ahead (as the reading thread does) changes nothing; a sweep replaced
+    after its frame was prepared is prepared again, not registered from the old arrays."""
+    frame_list, T_imu_lidar = frames
+    ahead, here = Odometry(Config().slam, T_imu_lidar), Odometry(Config().slam, T_imu_lidar)
+    for f in frame_list[:4]:
+        a, b = ahead.process(ahead.prepare(f)), here.process(f)
+        np.testing.assert_array_equal(a.T_map_lidar, b.T_map_lidar)
+        assert a.num_source == b.num_source
+    f = frame_list[4]
+    half = Sweep(f.sweep.stamp_ns, f.sweep.xyz[::2], f.sweep.time[::2], None, None, f.sweep.frame_id)
+    stale = dataclasses.replace(ahead.prepare(f), sweep=half)  # prepared for the whole sweep
+    assert not stale.prepared.fits(half)
+    assert ahead.process(stale).num_points == here.process(Frame(half, f.imu)).num_points < len(f.sweep)
 
 
 def test_sweeps_out_of_order_are_refused(frames):
