@@ -186,11 +186,12 @@ def test_the_same_bag_twice_gives_the_same_outputs(recording, tmp_path, capsys):
 
 def test_mapper_thread_gives_the_inline_outputs(mapped, recording, tmp_path):
     """mapping.thread: the same sweeps through the same mapper, so the same bytes."""
-    status, inline = mapped
+    _, inline = mapped
     cfg = tmp_path / "thread.yaml"
     cfg.write_text("mapping: {thread: true}\n")
     out = tmp_path / "threaded"
-    assert main(["map", str(recording / "bag"), "-o", str(out), "-q", "--config", str(cfg), "--no-report"]) == 0
+    argv = ["map", str(recording / "bag"), "-o", str(out), "-q", "--config", str(cfg), "--no-report"]
+    assert main(argv) == 0
     labels = sorted(p.name for p in (inline / "labels").glob("*.label"))
     assert labels == sorted(p.name for p in (out / "labels").glob("*.label")) and labels
     for name in labels:
