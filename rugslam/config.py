@@ -770,6 +770,14 @@ class MappingConfig(Section):
     delete_on_birth: bool = Field(
         True, description="on a track's first report, delete committed map voxels inside its box (bool)"
     )
+    detection_min_score: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="unitless (0..1), also remove the points inside every person / trolley / other "
+        "detection box of the sweep scoring at least this (grown by box_margin_m, floor_margin_m "
+        "below), though below detection.min_score the tracker never sees it; null = off (tracks only)",
+    )
     residual: bool = Field(
         True, description="also remove by residual + free space, for what tracks miss (bool)"
     )

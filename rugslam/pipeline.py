@@ -26,7 +26,7 @@ import numpy as np
 
 from rugslam.config import Config
 from rugslam.errors import BagError, RugslamError
-from rugslam.geometry import transform_points
+from rugslam.geometry import transform_boxes, transform_points
 from rugslam.interrupt import StopRequest, graceful_interrupt
 from rugslam.io.bag_reader import BagReader, open_bag
 from rugslam.io.frames import SensorTopics, SensorUnits, find_topics, iter_frames
@@ -47,7 +47,16 @@ from rugslam.slam.graph import LioGraph
 from rugslam.slam.odometry import Odometry, SweepEstimate, SweepResult
 from rugslam.slam.trajectory_check import implausible_motion
 from rugslam.threads import single_threaded_blas
-from rugslam.types import NS_PER_S, Frame, FrameDetections, Futures, Sweep, TrackReport
+from rugslam.types import (
+    NS_PER_S,
+    OTHER_CLASS_ID,
+    Detection,
+    Frame,
+    FrameDetections,
+    Futures,
+    Sweep,
+    TrackReport,
+)
 
 if TYPE_CHECKING:
     from rugslam.outputs import RunWriter
@@ -98,6 +107,8 @@ class FrameResult:
     detections: FrameDetections | None = None  # lidar boxes in the lidar frame, image boxes
     tracks: TrackReport | None = None  # confirmed tracks in map
     futures: Futures | None = None  # their predicted positions
+    # (K, 7) m, rad in map: the detection boxes down to mapping.detection_min_score, for the mapper
+    map_boxes: np.ndarray | None = None
     # the sweeps whose per-point labels were decided at this step (mapping.delay_sweeps behind):
     # (index, (N_i,) uint32: 9 static, 251 moving, 0 unused)
     labels: list[tuple[int, np.ndarray]] = field(default_factory=list)
@@ -236,11 +247,15 @@ class Pipeline:
         result = FrameResult(sweep, estimate)
         if self.detector is not None:
             t0 = time.perf_counter()
+            # one detection pass down to the lower of the two scores: the tracker and the map
+            # each take their own share (_hand_over)
+            low = self._lowest_score()
             if self.context is not None:  # the previous sweep's tracks exempt stopped movers
                 self.context.update_tracks(self.tracks[-1] if self.tracks else None)
-                found = self.context.detect(result.points(), result.stamp_ns, result.T_map_lidar)
+                found = self.context.detect(result.points(), result.stamp_ns, result.T_map_lidar, low)
             else:
-                found = self.detector.detect(result.points(), result.stamp_ns)  # lidar frame
+                found = self.detector.detect(result.points(), result.stamp_ns, low)  # lidar frame
+            found, result.map_boxes = self._hand_over(found, result.T_map_lidar)
             result.detections = FrameDetections.from_detections(result.stamp_ns, found, None)
             if self.camera is not None:  # the image within io.max_image_offset_s, or a lidar-only frame
                 result.detections = self.camera.attach(result.detections, self.camera.detect(frame.image))
@@ -269,6 +284,28 @@ class Pipeline:
         self.sweeps.append(sweep)
         return result
 
+    def _lowest_score(self) -> float:
+        """The least person / trolley score detected: the operating one, or the map's if lower."""
+        op = self.detector.min_score
+        map_score = self.cfg.mapping.detection_min_score
+        return op if map_score is None else min(op, map_score)
+
+    def _hand_over(
+        self, found: list[Detection], T_map_lidar: np.ndarray
+    ) -> tuple[list[Detection], np.ndarray | None]:
+        """Split one sweep's detections (lidar frame): the tracker's (person / trolley at or above
+        the detector's operating score, and every ``other``, as without a map score) and the
+        mapper's boxes in map (every detection at or above ``mapping.detection_min_score``;
+        None where that is off)."""
+        map_score = self.cfg.mapping.detection_min_score
+        if map_score is None:
+            return found, None
+        rows = [d.box.as_row() for d in found if d.box is not None and d.score >= map_score]
+        boxes = transform_boxes(np.array(rows, np.float64).reshape(-1, 7), T_map_lidar)
+        op = self.detector.min_score
+        tracked = [d for d in found if d.class_id == OTHER_CLASS_ID or d.score >= op]
+        return tracked, boxes
+
     def _movers(self, stamp_ns: int) -> np.ndarray | None:
         """(M, 7) boxes in map of the last sweep's tracks moving at least ``slam.mover_min_speed_mps``,
         moved on by their velocity to ``stamp_ns``; None where nothing is tracked or it is off."""
@@ -294,7 +331,7 @@ class Pipeline:
             times_ns = np.full(len(sweep), sweep.stamp_ns, np.int64)
             times_ns[valid] += np.round(result.estimate.times_s * NS_PER_S).astype(np.int64)
             return (result.index, points, times_ns, valid, tracks, result.T_map_lidar, sweep.intensity,
-                    result.futures)  # fmt: skip
+                    result.futures, result.map_boxes)  # fmt: skip
 
         if self.mapping is not None:
             return self.mapping.submit(mapper_args)

@@ -584,6 +584,8 @@ mapping:
   stationary_travel_m: 0.5
   # on a track's first report, delete committed map voxels inside its box (bool)
   delete_on_birth: true
+  # unitless (0..1), also remove the points inside every person / trolley / other detection box of the sweep scoring at least this (grown by box_margin_m, floor_margin_m below), though below detection.min_score the tracker never sees it; null = off (tracks only)
+  detection_min_score: null
   # also remove by residual + free space, for what tracks miss (bool)
   residual: true
   # sweeps a map voxel needs before it explains new points (count)

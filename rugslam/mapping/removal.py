@@ -24,6 +24,15 @@ actor as dynamic. On a track's first report the committed map voxels inside its 
 deleted (``delete_on_birth``): an object that stood still while it was far and undetected
 left voxels that no later sweep's labels can take back.
 
+**By low-score detections** (``detection_min_score``, off by default). The tracker wants only
+sure detections (a false track costs MOTA), the map wants every object's points out: the
+pipeline hands the mapper, with each sweep, the boxes (in ``map``, at the sweep's time) of the
+person / trolley / other detections scoring at least ``detection_min_score``, also those the
+tracker never saw, and every valid point of that sweep inside one (grown by ``box_margin_m``,
+``floor_margin_m`` below) is removed. The scene memory's static evidence has already vetoed
+candidates: a cluster seen occupied long before (a trunk) is clutter before any score is read
+(:mod:`rugslam.objects.detection.context`).
+
 **By residual + free space** (for what detection missed). Per voxel of the sweep (``voxel_m``,
 at its points' mean time): a voxel that the static map already holds is explained; otherwise
 its residual against the map's local plane, s = r_plane / sqrt(||P||)
@@ -57,7 +66,7 @@ from rugslam.mapping.visibility import FreeSpace
 from rugslam.types import NS_PER_S, Futures, TrackedObject
 
 #: Stages timed per sweep (StaticMapper.timing_ms).
-STAGES = ("group", "range_image", "tracks", "lookup", "residual", "insert")
+STAGES = ("group", "range_image", "tracks", "detections", "lookup", "residual", "insert")
 
 
 @dataclass
@@ -74,6 +83,7 @@ class _Pending:
     sums: np.ndarray  # (V, 3) m, per voxel
     centroids: np.ndarray  # (V, 3) m
     seen: bool  # its range image is held (it had a sensor pose)
+    boxes: np.ndarray | None = None  # (K, 7) m, rad: its detection boxes in map (detection_min_score)
 
 
 @dataclass
@@ -86,6 +96,7 @@ class SweepCounts:
     by_residual: int
     candidates: int
     ms: float
+    by_detections: int = 0  # removed by low-score detection boxes and by no track
 
 
 def box_settings(cfg: MappingConfig) -> BoxSettings:
@@ -139,6 +150,7 @@ class StaticMapper:
         T_map_lidar: np.ndarray | None = None,
         intensity: np.ndarray | None = None,
         futures: Futures | None = None,
+        boxes: np.ndarray | None = None,
     ) -> list[tuple[int, np.ndarray]]:
         """Take sweep ``index``; return the sweeps committed now as (index, labels).
 
@@ -148,7 +160,9 @@ class StaticMapper:
         (boxes and velocities in ``map``); ``T_map_lidar`` (4, 4): the sensor pose the sweep's
         rays leave from (its mid-sweep pose if at hand, else its start pose; without one the
         residual test skips this sweep); ``intensity`` (N,) optional; ``futures``: predicted
-        futures of the tracks (in ``map``), optional.
+        futures of the tracks (in ``map``), optional; ``boxes`` (K, 7) ``x y z yaw l w h`` (m, rad):
+        the sweep's detection boxes in ``map`` whose points are removed too (used only where
+        ``detection_min_score`` is set).
         """
         started, cpu = time.perf_counter(), time.process_time()
         lap = time.thread_time()
@@ -174,7 +188,11 @@ class StaticMapper:
             self.free.add(index, centroids, np.asarray(T_map_lidar, float)[:3, 3], stamp)
         lap = self._lap("range_image", lap)
         inten = None if intensity is None else np.take(np.asarray(intensity, np.float64), idx)
-        self._pending.append(_Pending(index, n, idx, pts, t, inten, groups, sums, centroids, seen))
+        if boxes is not None and self.cfg.detection_min_score is not None:
+            boxes = np.asarray(boxes, np.float64).reshape(-1, 7)
+        else:
+            boxes = None
+        self._pending.append(_Pending(index, n, idx, pts, t, inten, groups, sums, centroids, seen, boxes))
         for h in self.tracks.update(tracks, futures):
             if self.cfg.delete_on_birth:
                 self.map.remove_box(h.boxes[-1], self.cfg.box_margin_m, self.cfg.floor_margin_m)
@@ -229,6 +247,12 @@ class StaticMapper:
         dyn = self._by_tracks(p) if self.cfg.clean else np.zeros(len(p.points), bool)
         by_tracks = int(dyn.sum())
         lap = self._lap("tracks", lap)
+        by_detections = 0
+        if self.cfg.clean and p.boxes is not None and len(p.boxes):
+            extra = self._by_detections(p) & ~dyn
+            by_detections = int(extra.sum())
+            dyn |= extra
+        lap = self._lap("detections", lap)
         candidates, by_residual = 0, 0
         slots = self.map.slots_of(p.groups.keys)  # looked up once: residual test and insert
         hits = self.map.hits_at(slots)  # likewise, the sweeps that established each voxel
@@ -250,7 +274,9 @@ class StaticMapper:
         self.free.drop_before(p.index - self.cfg.free_history_sweeps)
         self.tracks.prune(int(p.times_ns.min()) if len(p.times_ns) else 0)
         ms = (time.perf_counter() - started) * 1000
-        self.counts.append(SweepCounts(p.index, len(p.points), by_tracks, by_residual, candidates, ms))
+        self.counts.append(
+            SweepCounts(p.index, len(p.points), by_tracks, by_residual, candidates, ms, by_detections)
+        )
         return p.index, labels
 
     def _by_tracks(self, p: _Pending) -> np.ndarray:
@@ -284,6 +310,25 @@ class StaticMapper:
             boxes, margins, ok = self.tracks.boxes_at(h, p.times_ns[members])
             pts = np.take(p.points, members, axis=0)
             inside = ok & points_in_boxes(pts, boxes, margins, self.cfg.floor_margin_m)
+            dyn[members[inside]] = True
+        return dyn
+
+    def _by_detections(self, p: _Pending) -> np.ndarray:
+        """Per valid point: inside one of the sweep's detection boxes (grown by the box margins)."""
+        dyn = np.zeros(len(p.points), bool)
+        margin, floor = self.cfg.box_margin_m, self.cfg.floor_margin_m
+        reach = np.sqrt(3) * self.voxel_m  # a voxel's centroid may lie this far from its points
+        for box in p.boxes:
+            r = float(np.hypot(box[4], box[5]) / 2 + margin + reach)
+            # coarse by voxel (the sweep's keys are sorted by x index: the x band is one slice),
+            # then exact per point
+            lo, hi = np.searchsorted(p.groups.keys, _x_band_keys(box[0] - r, box[0] + r, self.voxel_m))
+            c = p.centroids[lo:hi]
+            near = lo + np.flatnonzero((c[:, 0] - box[0]) ** 2 + (c[:, 1] - box[1]) ** 2 <= r * r)
+            if len(near) == 0:
+                continue
+            members = p.groups.members(near)
+            inside = points_in_boxes(np.take(p.points, members, axis=0), box, margin, floor)
             dyn[members[inside]] = True
         return dyn
 

@@ -288,8 +288,11 @@ class ContextDetector:
         out = SweepClusters(found.boxes, probs, found.counts, found.labels)
         return ContextResult(out, moved, ev, demoted, exempt)
 
-    def detect(self, xyz: np.ndarray, stamp_ns: int, T_map_lidar: np.ndarray) -> list[Detection]:
-        """Person, trolley and ``other`` detections (boxes in the lidar frame) of one sweep."""
+    def detect(
+        self, xyz: np.ndarray, stamp_ns: int, T_map_lidar: np.ndarray, min_score: float | None = None
+    ) -> list[Detection]:
+        """Person, trolley and ``other`` detections (boxes in the lidar frame) of one sweep; person
+        and trolley scoring at least ``min_score`` (default: the detector's operating score)."""
         r = self.classify(xyz, stamp_ns, T_map_lidar)
-        found = detections_of(r.found, stamp_ns, self.detector.min_score)
+        found = detections_of(r.found, stamp_ns, self.detector.min_score if min_score is None else min_score)
         return found + other_detections(stamp_ns, r.found, r.moved, self.cfg.other_min_points)

@@ -97,10 +97,11 @@ class LidarDetector:
         #: least probability of a reported detection: the config's, else the weights' own
         self.min_score = self.cfg.min_score if self.cfg.min_score is not None else self.classifier.min_score
 
-    def detect(self, xyz: np.ndarray, stamp_ns: int) -> list[Detection]:
-        """Detections of points (N, 3) m in the lidar frame of the sweep starting at ``stamp_ns``."""
+    def detect(self, xyz: np.ndarray, stamp_ns: int, min_score: float | None = None) -> list[Detection]:
+        """Detections of points (N, 3) m in the lidar frame of the sweep starting at ``stamp_ns``,
+        scoring at least ``min_score`` (default: the operating ``self.min_score``)."""
         found = self.detect_clusters(xyz)
-        return detections_of(found, stamp_ns, self.min_score)
+        return detections_of(found, stamp_ns, self.min_score if min_score is None else min_score)
 
     def detect_clusters(self, xyz: np.ndarray) -> SweepClusters:
         """Every cluster of a sweep: boxes, class probabilities, point counts and point labels."""
