@@ -1,0 +1,2 @@
+detection: {classifier: pointnet}
+mapping: {detection_min_score: 0.2}
