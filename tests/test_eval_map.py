@@ -165,3 +165,15 @@ def test_cli_scores_and_one_line_errors(sim, tmp_path, capsys):
     assert "needs lidar_poses_tum.txt and labels/" in error(bare, out)
     write_labels(label_path(out / "labels", 1), np.full(5, STATIC, np.uint32))
     assert "5 labels for a cloud of" in error(sim, out)
+
+
+def test_key_set_merges_in_growing_batches_to_the_same_set(monkeypatch):
+    from rugslam.eval import map_quality
+
+    monkeypatch.setattr(map_quality._KeySet, "MIN_PENDING", 100)
+    rng = np.random.default_rng(3)
+    parts = [rng.integers(0, 5000, rng.integers(1, 400)) for _ in range(200)]
+    keys = map_quality._KeySet()
+    for p in parts:
+        keys.add(p)
+    assert np.array_equal(keys.merge(), np.unique(np.concatenate(parts)))

@@ -218,21 +218,33 @@ def _next_pose(poses: Trajectory, k: int) -> tuple[np.ndarray | None, float]:
 
 
 class _KeySet:
-    """A growing set of int64 voxel keys (merged in batches to stay cheap)."""
+    """A growing set of int64 voxel keys, merged in batches to stay cheap.
+
+    Why the batch grows with the set: merging is a sort of the whole set, so merging every
+    fixed number of sweeps costs the set's size that many times over and a long run (a 10-minute
+    recording: millions of voxels, 6000 sweeps) spends many minutes there. Merging once the
+    pending keys are as many as the merged ones keeps the sorts' total within a few times the
+    final set's (and the pending memory within about the set's own)."""
+
+    #: pending keys that always wait for a merge (a small set merges rarely, not every sweep)
+    MIN_PENDING = 1 << 20
 
     def __init__(self) -> None:
         self._parts: list[np.ndarray] = []
+        self._pending = 0
         self._merged = np.zeros(0, np.int64)
 
     def add(self, keys: np.ndarray) -> None:
-        self._parts.append(np.unique(keys))
-        if len(self._parts) >= 32:
+        part = np.unique(keys)
+        self._parts.append(part)
+        self._pending += len(part)
+        if self._pending >= max(len(self._merged), self.MIN_PENDING):
             self.merge()
 
     def merge(self) -> np.ndarray:
         if self._parts:
             self._merged = np.unique(np.concatenate([self._merged, *self._parts]))
-            self._parts = []
+            self._parts, self._pending = [], 0
         return self._merged
 
 
