@@ -97,7 +97,8 @@ def record(bag: Path, out: Path, interval_s: float) -> tuple[list[Sample], int]:
     """Run `rugslam map` on ``bag`` into ``out``, sampling it; returns the samples and its exit code."""
     import psutil
 
-    argv = [sys.executable, "-m", "rugslam.cli", "map", str(bag), "-o", str(out), "-q"]
+    # no report.html: scoring a long run against its ground truth is not the run's cost
+    argv = [sys.executable, "-m", "rugslam.cli", "map", str(bag), "-o", str(out), "-q", "--no-report"]
     start = time.monotonic()
     child = subprocess.Popen(argv, stdout=subprocess.DEVNULL)
     proc = psutil.Process(child.pid)
