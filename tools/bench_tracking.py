@@ -4,7 +4,7 @@
     python tools/bench_tracking.py --ablation   # what limits the fusion tracker, change by change
     python tools/bench_tracking.py --bounds     # what the detections alone allow
     python tools/bench_tracking.py --cv         # leave-one-sequence-out choice of the defaults
-    python tools/bench_tracking.py --switches   # where the car identity switches come from
+    python tools/bench_tracking.py --switches [--switches-class Pedestrian]   # where the switches come from
 
 The table: HOTA and MOTA under TrackEval's KITTI 2D-box protocol (MOTA of all output, and at
 the best track-score threshold, chosen on the evaluated data itself: an upper bound), sAMOTA /
@@ -85,6 +85,7 @@ CV_GRID = {
         "image_link": [False, True],
     },
     "Pedestrian": {
+        "gate_3d_b_m": [1.0, 1.5, 2.0],
         "matching": ["paper", "max_weight"],
         "report_without_image": [True, False],
         "min_hits": [1, 2],
@@ -231,14 +232,14 @@ def ablation(runner: Runner) -> str:
     return "\n".join(lines)
 
 
-def cross_validate(runner: Runner, base: TrackingConfig) -> str:
+def cross_validate(runner: Runner, base: TrackingConfig, types: tuple[str, ...] = TYPES) -> str:
     """Leave-one-sequence-out choice over CV_GRID (per class) and CV_ASSIGNMENT.
 
     Criterion: TrackEval 2D MOTA + HOTA of the nine other sequences (counts summed). The image
     box assignment is chosen per class here too; the folds show whether both agree.
     """
     lines = []
-    for t in TYPES:
+    for t in types:
         names = ["image_box_assignment", *CV_GRID[t]]
         per = {}
         for combo in itertools.product(CV_ASSIGNMENT, *CV_GRID[t].values()):
@@ -387,8 +388,10 @@ def main() -> None:
     ap.add_argument(
         "--switches",
         action="store_true",
-        help="where the car identity switches come from (the former defaults, then the defaults)",
+        help="where the identity switches come from (Car: the former defaults, then the defaults)",
     )
+    ap.add_argument("--switches-class", choices=TYPES, default="Car", help="class of --switches")
+    ap.add_argument("--cv-class", choices=TYPES, default=None, help="--cv of this class only (default: both)")
     args = ap.parse_args()
     seqs = args.seqs or sorted(p.stem for p in (args.data / "calib").glob("*.txt"))
     t0 = time.time()
@@ -398,13 +401,15 @@ def main() -> None:
         runner = Runner(args.data, seqs)
         if args.switches:
             cfg = TrackingConfig()
-            former = {"image_box_min_own_iou": None, "image_link": False, "new_track_max_speed_mps": 30.0}
-            print(switches(runner, with_entry(cfg, "Car", **former)))
-            print(switches(runner, cfg))
+            if args.switches_class == "Car":
+                former = {"image_box_min_own_iou": None, "image_link": False, "new_track_max_speed_mps": 30.0}
+                print(switches(runner, with_entry(cfg, "Car", **former)))
+            print(switches(runner, cfg, args.switches_class))
         if args.ablation:
             print(ablation(runner))
         if args.cv:
-            print(cross_validate(runner, TrackingConfig()))
+            types = TYPES if args.cv_class is None else (args.cv_class,)
+            print(cross_validate(runner, TrackingConfig(), types))
     if not (args.bounds or args.ablation or args.cv or args.switches):
         print(table(args.data, seqs, TrackingConfig()))
     print(f"\n({len(seqs)} sequences, {time.time() - t0:.0f} s)")
