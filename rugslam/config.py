@@ -431,11 +431,13 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
     # --cv, TrackEval 2D MOTA + HOTA): gates, car's lidar birth score, the image options, car's
     # matching and hits in earlier grids (all 10 folds; pedestrian 9 of 10); in the current one
     # car: image_box_min_own_iou 0.3, image_link and no young-track pass all 10 folds, 10 coasting
-    # frames 9 of 10; pedestrian: image_box_min_own_iou 0.3 all 10, no image_link, 1 hit 8 of 10,
-    # the paper's matching and image-supported frames only 9 of 10 (10 coasting frames and the mean
-    # lidar score 1 all 10 in the grid before). Lidar-only operation, where any detection starts a
-    # track and no fold chose, keeps 2 hits. The AB3DMOT values are the ones its paper publishes
-    # for KITTI with PointRCNN. person / trolley: chosen on sim03..sim07 (tools/bench_tracking_sim.py).
+    # frames 9 of 10; pedestrian: the 3D gate 1.5 m 8 of 10 (1.0 before: a pedestrian's lidar
+    # centre jumping more than 1 m was born again, an identity switch), 2 hits, image_box_min_own_iou
+    # 0.3 and image-supported frames only 9 of 10, the paper's matching and no image_link all 10
+    # (10 coasting frames and the mean lidar score 1 all 10 in the grids before). Lidar-only
+    # operation, where any detection starts a track and no fold chose, keeps 2 hits. The AB3DMOT
+    # values are the ones its paper publishes for KITTI with PointRCNN. person / trolley: chosen on
+    # sim03..sim07 (tools/bench_tracking_sim.py).
     return {
         "default": ClassTrackingConfig(),
         "car": ClassTrackingConfig(
@@ -451,8 +453,8 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
             image_link=True,
         ),
         "pedestrian": ClassTrackingConfig(
-            gate_3d_b_m=1.0,
-            min_hits=1,
+            gate_3d_b_m=1.5,
+            min_hits=2,
             min_hits_without_camera=2,
             max_coast=10,
             report_without_image=False,

@@ -123,12 +123,12 @@ def test_track_kitti_rejects_unknown_sequences(shared_data, tmp_path):
 
 
 def test_per_class_gates_and_lifecycle_follow_the_track_class(tmp_path):
-    """car gate 3 m, pedestrian gate 1 m (the defaults): a 1.5 m jump is the same car, a new pedestrian."""
+    """car gate 3 m, pedestrian gate 1.5 m (the defaults): a 2 m jump is the same car, a new pedestrian."""
     cfg = TrackingConfig()
     names = {10: "car", 30: "pedestrian"}
     for cid, tracks in ((10, 1), (30, 2)):
         tracker = FusionTracker(cfg, None, names)
-        for k, x in enumerate((10.0, 11.5)):
+        for k, x in enumerate((10.0, 12.0)):
             box = np.array([[x, 0.0, 0.0, 0.0, 4.0, 2.0, 1.5]])
             tracker.step(FrameDetections(k * 100_000_000, box, np.ones(1), np.full(1, cid)))
         assert len(tracker.kf) == tracks
@@ -137,7 +137,7 @@ def test_per_class_gates_and_lifecycle_follow_the_track_class(tmp_path):
     path.write_text("tracking:\n  classes:\n    car:\n      max_coast: 1\n")
     quick = load_config(path).tracking
     assert quick.for_class("Car").lidar_birth_min_score == 4.0  # the rest of the car entry is kept
-    assert quick.for_class("pedestrian").gate_3d_b_m == 1.0  # and the other entries too
+    assert quick.for_class("pedestrian").gate_3d_b_m == 1.5  # and the other entries too
     assert quick.for_class("cyclist") == quick.classes["default"]
     for cid, left in ((10, 0), (30, 1)):
         tracker = FusionTracker(quick, None, names)

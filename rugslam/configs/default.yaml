@@ -119,7 +119,7 @@ tracking:
       # s, 3D gate (P_pre vs P_L) widening per m/s of speed
       gate_3d_a_s: 0.1
       # m, 3D gate (P_pre vs P_L) at standstill
-      gate_3d_b_m: 1.0
+      gate_3d_b_m: 1.5
       # px per m/s, image gate (p_pre vs p_img) widening per m/s of speed
       gate_pre_img_a_px_s_per_m: 5.0
       # px, image gate (p_pre vs p_img) at standstill
@@ -131,7 +131,7 @@ tracking:
       # detector score above which lidar alone may start a track; null = the paper's rule
       lidar_birth_min_score: null
       # consecutive measured frames confirming a track (count)
-      min_hits: 1
+      min_hits: 2
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
       min_hits_without_camera: 2
       # consecutive unsupported frames that delete a track (death)
