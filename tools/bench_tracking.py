@@ -20,13 +20,14 @@ fold, so a choice that depends on which sequence is held out shows. The defaults
 points the folds chose. Current grid: car image boxes only for tracks whose own projected 3D
 box covers them (``image_box_min_own_iou`` 0.3), tracks and detections linked through one image
 box (``image_link``) and no second 3D pass for once-measured tracks (all 10 folds), 10 coasting
-frames (9 of 10); pedestrian ``image_box_min_own_iou`` 0.3 (all 10), no ``image_link`` and 1 hit
-(8 of 10), the paper's matching and image-supported frames only (9 of 10). Then, per fold, the
-offline output's gap (CV_OFFLINE_GAP) on that fold's choice: car 5 frames (8 of 10),
-pedestrian mostly 1. Earlier grids chose car max-weight matching and 1 hit (all 10), pedestrian
-10 coasting frames and mean lidar score at least 1 (all 10), IoU image boxes (now the only
-CV_ASSIGNMENT), car image-supported frames only and image-only tracks from any RRC score;
-pedestrian image-only tracks changed nothing the folds preferred.
+frames (9 of 10); pedestrian the 3D gate 1.5 m (8 of 10; 1.0 m before), 2 hits,
+``image_box_min_own_iou`` 0.3 and image-supported frames only (9 of 10), the paper's matching and
+no ``image_link`` (all 10). Then, per fold, the offline output's gap (CV_OFFLINE_GAP) on that
+fold's choice: car 5 frames (8 of 10), pedestrian mostly 5. Earlier grids chose car max-weight
+matching and 1 hit (all 10), pedestrian 10 coasting frames and mean lidar score at least 1
+(all 10), IoU image boxes (now the only CV_ASSIGNMENT), car image-supported frames only and
+image-only tracks from any RRC score; pedestrian image-only tracks changed nothing the folds
+preferred.
 
 ``--ablation`` starts from the paper's rule (centre-distance image boxes, every supported
 frame reported, births need lidar and image, 3 hits, 5 coasting frames, Hungarian maximising
