@@ -94,6 +94,11 @@ CV_GRID = {
         "image_link": [False, True],
     },
 }
+#: --switches: the former defaults, compared with the current ones.
+SWITCHES_FORMER = {
+    "Car": {"image_box_min_own_iou": None, "image_link": False, "new_track_max_speed_mps": 30.0},
+    "Pedestrian": {"gate_3d_b_m": 1.0, "min_hits": 1},
+}
 #: Gaps (frames) the offline output may fill, chosen by --cv after the online settings.
 CV_OFFLINE_GAP = [0, 1, 2, 3, 5, 8]
 CV_ASSIGNMENT = ["iou"]
@@ -361,6 +366,7 @@ def switches(runner: Runner, cfg: TrackingConfig, type_name: str = "Car") -> str
                 n += 1
                 a, f_a = last[g]
                 add("within 1 frame of the last match" if f - f_a == 1 else "after a gap of 2+ frames")
+                add(f"in sequence {seq}")
                 if h in had[g]:
                     add("back to an id the object had before")
                 centre = centres[np.flatnonzero((gt.frame == f) & (gt.track_id == g))[0]]
@@ -389,7 +395,7 @@ def main() -> None:
     ap.add_argument(
         "--switches",
         action="store_true",
-        help="where the identity switches come from (Car: the former defaults, then the defaults)",
+        help="where the identity switches come from (the former defaults, then the defaults)",
     )
     ap.add_argument("--switches-class", choices=TYPES, default="Car", help="class of --switches")
     ap.add_argument("--cv-class", choices=TYPES, default=None, help="--cv of this class only (default: both)")
@@ -401,11 +407,9 @@ def main() -> None:
     if args.ablation or args.cv or args.switches:
         runner = Runner(args.data, seqs)
         if args.switches:
-            cfg = TrackingConfig()
-            if args.switches_class == "Car":
-                former = {"image_box_min_own_iou": None, "image_link": False, "new_track_max_speed_mps": 30.0}
-                print(switches(runner, with_entry(cfg, "Car", **former)))
-            print(switches(runner, cfg, args.switches_class))
+            cfg, t = TrackingConfig(), args.switches_class
+            print(switches(runner, with_entry(cfg, t, **SWITCHES_FORMER[t]), t))
+            print(switches(runner, cfg, t))
         if args.ablation:
             print(ablation(runner))
         if args.cv:
