@@ -378,6 +378,12 @@ class ClassTrackingConfig(Section):
         description="min_hits in lidar-only operation (no camera), where every lidar detection starts a "
         "track; null = min_hits (count)",
     )
+    gate_3d_b_m_without_camera: float | None = Field(
+        None,
+        gt=0,
+        description="m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection "
+        "starts a track; null = gate_3d_b_m",
+    )
     max_coast: int = Field(5, ge=1, description="consecutive unsupported frames that delete a track (death)")
     report_without_image: bool = Field(
         True,
@@ -435,7 +441,8 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
     # centre jumping more than 1 m was born again, an identity switch), 2 hits, image_box_min_own_iou
     # 0.3 and image-supported frames only 9 of 10, the paper's matching and no image_link all 10
     # (10 coasting frames and the mean lidar score 1 all 10 in the grids before). Lidar-only
-    # operation, where any detection starts a track and no fold chose, keeps 2 hits. The AB3DMOT
+    # operation, where any detection starts a track and no fold chose, keeps 2 hits (and the
+    # pedestrian 1.0 m gate: at 1.5 m its MOTA fell 18.53 -> 9.68, tools/bench_tracking.py). The AB3DMOT
     # values are the ones its paper publishes for KITTI with PointRCNN. person / trolley: chosen on
     # sim03..sim07 (tools/bench_tracking_sim.py).
     return {
@@ -454,6 +461,7 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
         ),
         "pedestrian": ClassTrackingConfig(
             gate_3d_b_m=1.5,
+            gate_3d_b_m_without_camera=1.0,
             min_hits=2,
             min_hits_without_camera=2,
             max_coast=10,

@@ -132,6 +132,13 @@ def test_per_class_gates_and_lifecycle_follow_the_track_class(tmp_path):
             box = np.array([[x, 0.0, 0.0, 0.0, 4.0, 2.0, 1.5]])
             tracker.step(FrameDetections(k * 100_000_000, box, np.ones(1), np.full(1, cid)))
         assert len(tracker.kf) == tracks
+    # lidar-only operation: the pedestrian gate is gate_3d_b_m_without_camera (1.0 m), a 1.2 m jump is new
+    for project, tracks in ((lambda p: (np.full((len(p), 2), 100.0), np.ones(len(p), bool)), 1), (None, 2)):
+        tracker = FusionTracker(cfg, project, names)
+        for k, x in enumerate((10.0, 11.2)):
+            box = np.array([[x, 0.0, 0.0, 0.0, 0.8, 0.6, 1.7]])
+            tracker.step(FrameDetections(k * 100_000_000, box, np.ones(1), np.full(1, 30)))
+        assert len(tracker.kf) == tracks
     # per-class deletion: a class with max_coast 1 is gone after one unsupported frame
     path = tmp_path / "c.yaml"
     path.write_text("tracking:\n  classes:\n    car:\n      max_coast: 1\n")

@@ -52,6 +52,8 @@ tracking:
       min_hits: 3
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
       min_hits_without_camera: null
+      # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
+      gate_3d_b_m_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 5
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -93,6 +95,8 @@ tracking:
       min_hits: 1
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
       min_hits_without_camera: 2
+      # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
+      gate_3d_b_m_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 10
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -134,6 +138,8 @@ tracking:
       min_hits: 2
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
       min_hits_without_camera: 2
+      # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
+      gate_3d_b_m_without_camera: 1.0
       # consecutive unsupported frames that delete a track (death)
       max_coast: 10
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -175,6 +181,8 @@ tracking:
       min_hits: 3
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
       min_hits_without_camera: null
+      # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
+      gate_3d_b_m_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 5
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -216,6 +224,8 @@ tracking:
       min_hits: 3
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
       min_hits_without_camera: null
+      # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
+      gate_3d_b_m_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 5
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
