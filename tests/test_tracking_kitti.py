@@ -123,21 +123,28 @@ def test_track_kitti_rejects_unknown_sequences(shared_data, tmp_path):
 
 
 def test_per_class_gates_and_lifecycle_follow_the_track_class(tmp_path):
-    """car gate 3 m, pedestrian gate 1 m (the defaults): a 1.5 m jump is the same car, a new pedestrian."""
+    """car gate 3 m, pedestrian gate 1.5 m (the defaults): a 2 m jump is the same car, a new pedestrian."""
     cfg = TrackingConfig()
     names = {10: "car", 30: "pedestrian"}
     for cid, tracks in ((10, 1), (30, 2)):
         tracker = FusionTracker(cfg, None, names)
-        for k, x in enumerate((10.0, 11.5)):
+        for k, x in enumerate((10.0, 12.0)):
             box = np.array([[x, 0.0, 0.0, 0.0, 4.0, 2.0, 1.5]])
             tracker.step(FrameDetections(k * 100_000_000, box, np.ones(1), np.full(1, cid)))
+        assert len(tracker.kf) == tracks
+    # lidar-only operation: the pedestrian gate is gate_3d_b_m_without_camera (1.0 m), a 1.2 m jump is new
+    for project, tracks in ((lambda p: (np.full((len(p), 2), 100.0), np.ones(len(p), bool)), 1), (None, 2)):
+        tracker = FusionTracker(cfg, project, names)
+        for k, x in enumerate((10.0, 11.2)):
+            box = np.array([[x, 0.0, 0.0, 0.0, 0.8, 0.6, 1.7]])
+            tracker.step(FrameDetections(k * 100_000_000, box, np.ones(1), np.full(1, 30)))
         assert len(tracker.kf) == tracks
     # per-class deletion: a class with max_coast 1 is gone after one unsupported frame
     path = tmp_path / "c.yaml"
     path.write_text("tracking:\n  classes:\n    car:\n      max_coast: 1\n")
     quick = load_config(path).tracking
     assert quick.for_class("Car").lidar_birth_min_score == 4.0  # the rest of the car entry is kept
-    assert quick.for_class("pedestrian").gate_3d_b_m == 1.0  # and the other entries too
+    assert quick.for_class("pedestrian").gate_3d_b_m == 1.5  # and the other entries too
     assert quick.for_class("cyclist") == quick.classes["default"]
     for cid, left in ((10, 0), (30, 1)):
         tracker = FusionTracker(quick, None, names)

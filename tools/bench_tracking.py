@@ -4,7 +4,7 @@
     python tools/bench_tracking.py --ablation   # what limits the fusion tracker, change by change
     python tools/bench_tracking.py --bounds     # what the detections alone allow
     python tools/bench_tracking.py --cv         # leave-one-sequence-out choice of the defaults
-    python tools/bench_tracking.py --switches   # where the car identity switches come from
+    python tools/bench_tracking.py --switches [--switches-class Pedestrian]   # where the switches come from
 
 The table: HOTA and MOTA under TrackEval's KITTI 2D-box protocol (MOTA of all output, and at
 the best track-score threshold, chosen on the evaluated data itself: an upper bound), sAMOTA /
@@ -20,13 +20,14 @@ fold, so a choice that depends on which sequence is held out shows. The defaults
 points the folds chose. Current grid: car image boxes only for tracks whose own projected 3D
 box covers them (``image_box_min_own_iou`` 0.3), tracks and detections linked through one image
 box (``image_link``) and no second 3D pass for once-measured tracks (all 10 folds), 10 coasting
-frames (9 of 10); pedestrian ``image_box_min_own_iou`` 0.3 (all 10), no ``image_link`` and 1 hit
-(8 of 10), the paper's matching and image-supported frames only (9 of 10). Then, per fold, the
-offline output's gap (CV_OFFLINE_GAP) on that fold's choice: car 5 frames (8 of 10),
-pedestrian mostly 1. Earlier grids chose car max-weight matching and 1 hit (all 10), pedestrian
-10 coasting frames and mean lidar score at least 1 (all 10), IoU image boxes (now the only
-CV_ASSIGNMENT), car image-supported frames only and image-only tracks from any RRC score;
-pedestrian image-only tracks changed nothing the folds preferred.
+frames (9 of 10); pedestrian the 3D gate 1.5 m (8 of 10; 1.0 m before), 2 hits,
+``image_box_min_own_iou`` 0.3 and image-supported frames only (9 of 10), the paper's matching and
+no ``image_link`` (all 10). Then, per fold, the offline output's gap (CV_OFFLINE_GAP) on that
+fold's choice: car 5 frames (8 of 10), pedestrian mostly 5. Earlier grids chose car max-weight
+matching and 1 hit (all 10), pedestrian 10 coasting frames and mean lidar score at least 1
+(all 10), IoU image boxes (now the only CV_ASSIGNMENT), car image-supported frames only and
+image-only tracks from any RRC score; pedestrian image-only tracks changed nothing the folds
+preferred.
 
 ``--ablation`` starts from the paper's rule (centre-distance image boxes, every supported
 frame reported, births need lidar and image, 3 hits, 5 coasting frames, Hungarian maximising
@@ -85,12 +86,18 @@ CV_GRID = {
         "image_link": [False, True],
     },
     "Pedestrian": {
+        "gate_3d_b_m": [1.0, 1.5, 2.0],
         "matching": ["paper", "max_weight"],
         "report_without_image": [True, False],
         "min_hits": [1, 2],
         "image_box_min_own_iou": [None, 0.3],
         "image_link": [False, True],
     },
+}
+#: --switches: the former defaults, compared with the current ones.
+SWITCHES_FORMER = {
+    "Car": {"image_box_min_own_iou": None, "image_link": False, "new_track_max_speed_mps": 30.0},
+    "Pedestrian": {"gate_3d_b_m": 1.0, "min_hits": 1},
 }
 #: Gaps (frames) the offline output may fill, chosen by --cv after the online settings.
 CV_OFFLINE_GAP = [0, 1, 2, 3, 5, 8]
@@ -231,14 +238,14 @@ def ablation(runner: Runner) -> str:
     return "\n".join(lines)
 
 
-def cross_validate(runner: Runner, base: TrackingConfig) -> str:
+def cross_validate(runner: Runner, base: TrackingConfig, types: tuple[str, ...] = TYPES) -> str:
     """Leave-one-sequence-out choice over CV_GRID (per class) and CV_ASSIGNMENT.
 
     Criterion: TrackEval 2D MOTA + HOTA of the nine other sequences (counts summed). The image
     box assignment is chosen per class here too; the folds show whether both agree.
     """
     lines = []
-    for t in TYPES:
+    for t in types:
         names = ["image_box_assignment", *CV_GRID[t]]
         per = {}
         for combo in itertools.product(CV_ASSIGNMENT, *CV_GRID[t].values()):
@@ -359,6 +366,7 @@ def switches(runner: Runner, cfg: TrackingConfig, type_name: str = "Car") -> str
                 n += 1
                 a, f_a = last[g]
                 add("within 1 frame of the last match" if f - f_a == 1 else "after a gap of 2+ frames")
+                add(f"in sequence {seq}")
                 if h in had[g]:
                     add("back to an id the object had before")
                 centre = centres[np.flatnonzero((gt.frame == f) & (gt.track_id == g))[0]]
@@ -387,8 +395,10 @@ def main() -> None:
     ap.add_argument(
         "--switches",
         action="store_true",
-        help="where the car identity switches come from (the former defaults, then the defaults)",
+        help="where the identity switches come from (the former defaults, then the defaults)",
     )
+    ap.add_argument("--switches-class", choices=TYPES, default="Car", help="class of --switches")
+    ap.add_argument("--cv-class", choices=TYPES, default=None, help="--cv of this class only (default: both)")
     args = ap.parse_args()
     seqs = args.seqs or sorted(p.stem for p in (args.data / "calib").glob("*.txt"))
     t0 = time.time()
@@ -397,14 +407,14 @@ def main() -> None:
     if args.ablation or args.cv or args.switches:
         runner = Runner(args.data, seqs)
         if args.switches:
-            cfg = TrackingConfig()
-            former = {"image_box_min_own_iou": None, "image_link": False, "new_track_max_speed_mps": 30.0}
-            print(switches(runner, with_entry(cfg, "Car", **former)))
-            print(switches(runner, cfg))
+            cfg, t = TrackingConfig(), args.switches_class
+            print(switches(runner, with_entry(cfg, t, **SWITCHES_FORMER[t]), t))
+            print(switches(runner, cfg, t))
         if args.ablation:
             print(ablation(runner))
         if args.cv:
-            print(cross_validate(runner, TrackingConfig()))
+            types = TYPES if args.cv_class is None else (args.cv_class,)
+            print(cross_validate(runner, TrackingConfig(), types))
     if not (args.bounds or args.ablation or args.cv or args.switches):
         print(table(args.data, seqs, TrackingConfig()))
     print(f"\n({len(seqs)} sequences, {time.time() - t0:.0f} s)")

@@ -52,6 +52,8 @@ tracking:
       min_hits: 3
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
       min_hits_without_camera: null
+      # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
+      gate_3d_b_m_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 5
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -93,6 +95,8 @@ tracking:
       min_hits: 1
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
       min_hits_without_camera: 2
+      # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
+      gate_3d_b_m_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 10
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -119,7 +123,7 @@ tracking:
       # s, 3D gate (P_pre vs P_L) widening per m/s of speed
       gate_3d_a_s: 0.1
       # m, 3D gate (P_pre vs P_L) at standstill
-      gate_3d_b_m: 1.0
+      gate_3d_b_m: 1.5
       # px per m/s, image gate (p_pre vs p_img) widening per m/s of speed
       gate_pre_img_a_px_s_per_m: 5.0
       # px, image gate (p_pre vs p_img) at standstill
@@ -131,9 +135,11 @@ tracking:
       # detector score above which lidar alone may start a track; null = the paper's rule
       lidar_birth_min_score: null
       # consecutive measured frames confirming a track (count)
-      min_hits: 1
+      min_hits: 2
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
       min_hits_without_camera: 2
+      # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
+      gate_3d_b_m_without_camera: 1.0
       # consecutive unsupported frames that delete a track (death)
       max_coast: 10
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -175,6 +181,8 @@ tracking:
       min_hits: 3
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
       min_hits_without_camera: null
+      # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
+      gate_3d_b_m_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 5
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -216,6 +224,8 @@ tracking:
       min_hits: 3
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
       min_hits_without_camera: null
+      # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
+      gate_3d_b_m_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 5
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
