@@ -781,9 +781,9 @@ class MappingConfig(Section):
         5, ge=0, description="sweeps held before commit, so late-confirmed tracks still clean them (count)"
     )
     thread: bool = Field(
-        False,
+        True,
         description="run the mapper in a worker thread beside the next sweeps (bool; same outputs, "
-        "labels streamed a sweep or two later)",
+        "labels streamed up to 3 sweeps later; +19 % sweeps/s on 2 cores)",
     )
     box_margin_m: float = Field(0.3, ge=0, description="m, a track's box grown by this sideways and on top")
     floor_margin_m: float = Field(

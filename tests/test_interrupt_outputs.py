@@ -116,8 +116,9 @@ def test_sigkill_leaves_whole_files_and_a_rerun_works(recording, sweep_sizes, tm
     assert read_manifest(out) is None  # not a complete set
     kept = _check_present(out, sweep_sizes)
     assert kept >= seen  # nothing streamed is lost: at most the sweep in progress
-    # the labels of all but the mapper's held sweeps (mapping.delay_sweeps) and the one in progress
-    assert len(list((out / "labels").glob("*.label"))) >= kept - 1 - 5 - 1
+    # the labels of all but the mapper's held sweeps (mapping.delay_sweeps), the one in progress
+    # and those in the mapper thread's queue (its depth 2, and the one it works on)
+    assert len(list((out / "labels").glob("*.label"))) >= kept - 1 - 5 - 1 - 3
     # the run's own folder beside OUT stays, with a dead owner: the next run settles it
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".map.")]
 

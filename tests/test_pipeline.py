@@ -185,16 +185,17 @@ def test_the_same_bag_twice_gives_the_same_outputs(recording, tmp_path, capsys):
 
 
 def test_mapper_thread_gives_the_inline_outputs(mapped, recording, tmp_path):
-    """mapping.thread: the same sweeps through the same mapper, so the same bytes."""
-    _, inline = mapped
-    cfg = tmp_path / "thread.yaml"
-    cfg.write_text("mapping: {thread: true}\n")
-    out = tmp_path / "threaded"
+    """mapping.thread (the default) against the mapper inline: the same sweeps through the same
+    mapper, so the same bytes."""
+    _, threaded = mapped
+    cfg = tmp_path / "inline.yaml"
+    cfg.write_text("mapping: {thread: false}\n")
+    out = tmp_path / "inline"
     argv = ["map", str(recording / "bag"), "-o", str(out), "-q", "--config", str(cfg), "--no-report"]
     assert main(argv) == 0
-    labels = sorted(p.name for p in (inline / "labels").glob("*.label"))
+    labels = sorted(p.name for p in (threaded / "labels").glob("*.label"))
     assert labels == sorted(p.name for p in (out / "labels").glob("*.label")) and labels
     for name in labels:
-        assert (inline / "labels" / name).read_bytes() == (out / "labels" / name).read_bytes()
+        assert (threaded / "labels" / name).read_bytes() == (out / "labels" / name).read_bytes()
     for name in ("static_map.pcd", "raw_map.pcd", "poses_tum.txt", "tracks.csv"):
-        assert (inline / name).read_bytes() == (out / name).read_bytes(), name
+        assert (threaded / name).read_bytes() == (out / name).read_bytes(), name

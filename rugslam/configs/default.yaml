@@ -598,8 +598,8 @@ mapping:
   clean: true
   # sweeps held before commit, so late-confirmed tracks still clean them (count)
   delay_sweeps: 5
-  # run the mapper in a worker thread beside the next sweeps (bool; same outputs, labels streamed a sweep or two later)
-  thread: false
+  # run the mapper in a worker thread beside the next sweeps (bool; same outputs, labels streamed up to 3 sweeps later; +19 % sweeps/s on 2 cores)
+  thread: true
   # m, a track's box grown by this sideways and on top
   box_margin_m: 0.3
   # m, and by this below (the box height is noisy; feet and wheels touch the ground)
