@@ -296,22 +296,29 @@ class StaticMapper:
             speed = float(np.linalg.norm(h.velocities[-1][:2]))
             r = float(np.hypot(box[1, 4], box[1, 5]) / 2 + margin.max() + speed * half_s + reach)
             r += float(np.linalg.norm(box[0, :2] - box[2, :2]))
-            # the sweep's voxel keys are sorted by x index first: the x band is one slice
-            lo, hi = np.searchsorted(p.groups.keys, _x_band_keys(box[1, 0] - r, box[1, 0] + r, self.voxel_m))
-            c = p.centroids[lo:hi]
-            d2 = (c[:, 0] - box[1, 0]) ** 2 + (c[:, 1] - box[1, 1]) ** 2
             zlo = box[:, 2].min() - box[1, 6] / 2 - self.cfg.floor_margin_m - reach
             zhi = box[:, 2].max() + box[1, 6] / 2 + margin.max() + reach
-            near = lo + np.flatnonzero((d2 <= r * r) & (c[:, 2] >= zlo) & (c[:, 2] <= zhi))
-            if len(near) == 0:
+            members = self._near(p, box[1, 0], box[1, 1], r, zlo, zhi)
+            if len(members) == 0:
                 continue
-            members = p.groups.members(near)
             members = members[~dyn[members]]
             boxes, margins, ok = self.tracks.boxes_at(h, p.times_ns[members])
             pts = np.take(p.points, members, axis=0)
             inside = ok & points_in_boxes(pts, boxes, margins, self.cfg.floor_margin_m)
             dyn[members[inside]] = True
         return dyn
+
+    def _near(
+        self, p: _Pending, x: float, y: float, r: float, zlo: float = -np.inf, zhi: float = np.inf
+    ) -> np.ndarray:
+        """Indices of the sweep's points whose voxel centroid lies within ``r`` (m) of ``x, y``
+        and between ``zlo`` and ``zhi`` (m): the coarse step before a per-point box test. The
+        sweep's voxel keys are sorted by x index first, so the x band is one slice of them."""
+        lo, hi = np.searchsorted(p.groups.keys, _x_band_keys(x - r, x + r, self.voxel_m))
+        c = p.centroids[lo:hi]
+        d2 = (c[:, 0] - x) ** 2 + (c[:, 1] - y) ** 2
+        near = lo + np.flatnonzero((d2 <= r * r) & (c[:, 2] >= zlo) & (c[:, 2] <= zhi))
+        return p.groups.members(near)
 
     def _by_detections(self, p: _Pending) -> np.ndarray:
         """Per valid point: inside one of the sweep's detection boxes (grown by the box margins)."""
@@ -320,14 +327,9 @@ class StaticMapper:
         reach = np.sqrt(3) * self.voxel_m  # a voxel's centroid may lie this far from its points
         for box in p.boxes:
             r = float(np.hypot(box[4], box[5]) / 2 + margin + reach)
-            # coarse by voxel (the sweep's keys are sorted by x index: the x band is one slice),
-            # then exact per point
-            lo, hi = np.searchsorted(p.groups.keys, _x_band_keys(box[0] - r, box[0] + r, self.voxel_m))
-            c = p.centroids[lo:hi]
-            near = lo + np.flatnonzero((c[:, 0] - box[0]) ** 2 + (c[:, 1] - box[1]) ** 2 <= r * r)
-            if len(near) == 0:
+            members = self._near(p, box[0], box[1], r)  # coarse by voxel, then exact per point
+            if len(members) == 0:
                 continue
-            members = p.groups.members(near)
             inside = points_in_boxes(np.take(p.points, members, axis=0), box, margin, floor)
             dyn[members[inside]] = True
         return dyn
