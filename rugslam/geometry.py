@@ -56,23 +56,47 @@ def transform_boxes(boxes: np.ndarray, T: np.ndarray) -> np.ndarray:
 
 
 def points_in_boxes(
-    points: np.ndarray, boxes: np.ndarray, margins: np.ndarray | float, floor_margin_m: float
+    points: np.ndarray,
+    boxes: np.ndarray,
+    margins: np.ndarray | float,
+    floor_margin_m: float,
+    which: np.ndarray | None = None,
 ) -> np.ndarray:
     """Whether each point (M, 3) lies in its own upright box (M, 7) ``x y z yaw l w h`` (or one
     box (7,) for all), grown by its margin (m) sideways and on top and by ``floor_margin_m``
-    below (a small floor margin spares the ground under an object)."""
+    below (a small floor margin spares the ground under an object). With ``which`` (M,) int,
+    point i is tested against box ``which[i]`` of ``boxes`` (K, 7) with margin ``margins[which[i]]``
+    (or the one scalar margin).
+
+    Each box's heading and half extents are computed once per box, not per point, and then
+    gathered: the same values, so the same answer, at a fraction of the cost where many points
+    share few boxes."""
     points = np.asarray(points, np.float64)[:, :3]
-    boxes = np.broadcast_to(np.asarray(boxes, np.float64), (len(points), 7))
-    rel = points - boxes[:, :3]
-    c, s = np.cos(boxes[:, 3]), np.sin(boxes[:, 3])
+    b = np.asarray(boxes, np.float64).reshape(-1, 7)
+    margins = np.asarray(margins, np.float64)
+    if margins.ndim and len(b) == 1:  # one box, a margin per point
+        b = np.broadcast_to(b, (len(margins), 7))
+    # per box: centre (3), cos and sin of the heading, half length and width grown by the
+    # margin, the top (up from the centre) and the bottom (down from it), m
+    table = np.empty((len(b), 9))
+    table[:, 0:3] = b[:, 0:3]
+    table[:, 3], table[:, 4] = np.cos(b[:, 3]), np.sin(b[:, 3])
+    half_h = b[:, 6] / 2
+    table[:, 5] = b[:, 4] / 2 + margins
+    table[:, 6] = b[:, 5] / 2 + margins
+    table[:, 7] = half_h + margins
+    table[:, 8] = -half_h - floor_margin_m
+    if which is not None:
+        table = np.take(table, which, axis=0)
+    rel = points - table[:, 0:3]
+    c, s = table[:, 3], table[:, 4]
     along = c * rel[:, 0] + s * rel[:, 1]
     across = -s * rel[:, 0] + c * rel[:, 1]
-    half_h = boxes[:, 6] / 2
     return (
-        (np.abs(along) <= boxes[:, 4] / 2 + margins)
-        & (np.abs(across) <= boxes[:, 5] / 2 + margins)
-        & (rel[:, 2] <= half_h + margins)
-        & (rel[:, 2] >= -half_h - floor_margin_m)
+        (np.abs(along) <= table[:, 5])
+        & (np.abs(across) <= table[:, 6])
+        & (rel[:, 2] <= table[:, 7])
+        & (rel[:, 2] >= table[:, 8])
     )
 
 
@@ -154,16 +178,27 @@ def sort_by_voxel(points: np.ndarray, voxel_m: float) -> VoxelSort:
     n = len(pts)
     # floor(points / voxel_m) exactly as voxel_keys computes it, as (3, N) rows
     scaled = np.divide(pts[:, :3].T, voxel_m, order="C")
-    ijk = np.floor(scaled, out=scaled).astype(np.int64)
-    lo, hi = ijk.min(axis=1), ijk.max(axis=1)
-    ext = hi - lo + 1
-    local = ijk[0] - lo[0]
-    local *= ext[1]
-    local += ijk[1] - lo[1]
-    local *= ext[2]
-    local += ijk[2] - lo[2]
+    ijk = np.floor(scaled, out=scaled)
+    low, high = ijk.min(axis=1), ijk.max(axis=1)
+    lo, ext = low.astype(np.int64), (high - low).astype(np.int64) + 1
     index_bits = max(int(n - 1).bit_length(), 1)
     local_bits = (int(ext[0]) * int(ext[1]) * int(ext[2]) - 1).bit_length()  # Python ints: no overflow
+    if local_bits <= 52:
+        # the local key in float64, in place: every term is an integer below 2^53, so exact,
+        # and one conversion of the (N,) keys instead of the (3, N) coordinates
+        ijk -= low[:, None]
+        local_f = np.multiply(ijk[0], float(ext[1]))
+        local_f += ijk[1]
+        local_f *= float(ext[2])
+        local_f += ijk[2]
+        local = local_f.astype(np.int64)
+    else:
+        ijk = ijk.astype(np.int64)
+        local = ijk[0] - lo[0]
+        local *= ext[1]
+        local += ijk[1] - lo[1]
+        local *= ext[2]
+        local += ijk[2] - lo[2]
     if local_bits + index_bits <= 62:
         packed = (local << index_bits) | np.arange(n, dtype=np.int64)
         packed.sort()

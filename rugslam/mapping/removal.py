@@ -259,9 +259,11 @@ class StaticMapper:
         lap = self._lap("lookup", lap)
         if self.cfg.clean and self.cfg.residual and p.seen:
             voxel_dyn, candidates = self._by_residual(p, hits)
-            extra = voxel_dyn[p.groups.inverse] & ~dyn
-            by_residual = int(extra.sum())
-            dyn |= extra
+            # only the few removed voxels' points, not a pass over the whole sweep
+            extra = p.groups.members(np.flatnonzero(voxel_dyn))
+            extra = extra[~dyn[extra]]
+            by_residual = len(extra)
+            dyn[extra] = True
         lap = self._lap("residual", lap)
         self._insert(p, dyn, slots, hits)
         if len(p.valid_idx) == p.n_input:  # all valid: the labels are the decisions
@@ -302,9 +304,14 @@ class StaticMapper:
             if len(members) == 0:
                 continue
             members = members[~dyn[members]]
-            boxes, margins, ok = self.tracks.boxes_at(h, p.times_ns[members])
+            # the box at each point's own time, computed once per distinct time: a sweep's
+            # points share its columns' firing times (some 100 among an object's thousands)
+            t = p.times_ns[members]
+            times = np.unique(t)  # a plain sort, then the inverse by bisection: no argsort
+            at = np.searchsorted(times, t)
+            boxes, margins, ok = self.tracks.boxes_at(h, times)
             pts = np.take(p.points, members, axis=0)
-            inside = ok & points_in_boxes(pts, boxes, margins, self.cfg.floor_margin_m)
+            inside = ok[at] & points_in_boxes(pts, boxes, margins, self.cfg.floor_margin_m, which=at)
             dyn[members[inside]] = True
         return dyn
 

@@ -63,18 +63,19 @@ def group_by_voxel(points: np.ndarray, voxel_m: float) -> VoxelGroups:
         z = np.zeros(0, np.int64)
         return VoxelGroups(z, z, z, z, np.zeros(1, np.int64))
     s = sort_by_voxel(pts, voxel_m)
-    first = s.first()
-    starts = np.r_[np.flatnonzero(first), n].astype(np.int64)
+    starts = np.append(np.flatnonzero(s.first()), n).astype(np.int64)
+    counts = np.diff(starts)
     inverse = np.empty(n, np.int64)
-    inverse[s.order] = np.cumsum(first) - 1
+    # voxel v's points are order[starts[v]:starts[v + 1]] (a repeat: cheaper than a cumsum)
+    inverse[s.order] = np.repeat(np.arange(len(counts), dtype=np.int64), counts)
     # the distinct voxels' global keys, from their local ones (lexicographic either way, so sorted)
-    u = s.local[first]
+    u = s.local[starts[:-1]]
     k2 = u % s.extent[2] + s.low[2] + _OFFSET
     u = u // s.extent[2]
     k1 = u % s.extent[1] + s.low[1] + _OFFSET
     k0 = u // s.extent[1] + s.low[0] + _OFFSET
     keys = (k0 << (2 * _BITS)) | (k1 << _BITS) | k2
-    return VoxelGroups(keys, inverse, np.diff(starts), s.order, starts)
+    return VoxelGroups(keys, inverse, counts, s.order, starts)
 
 
 def _grown(a: np.ndarray, n: int) -> np.ndarray:
