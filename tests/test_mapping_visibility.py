@@ -38,3 +38,18 @@ def test_votes_free_and_the_veto_of_a_far_sweep_that_saw_it():
     free.drop_before(3)
     assert sorted(free.sweeps.tolist()) == [3, 4, 9]
     assert free.free_counts(q, 2, 0.3, 0.01).tolist() == [2]
+
+
+def test_min_3x3_is_scipys_minimum_filter():
+    """The range images' dilation: the same values as scipy's filter (rows clamped, columns
+    wrapping), on images with empty (inf) pixels, edges and a single column or row."""
+    from scipy.ndimage import minimum_filter
+
+    from rugslam.mapping.visibility import min_3x3
+
+    rng = np.random.default_rng(3)
+    for shape in ((181, 360), (5, 7), (1, 9), (4, 1)):
+        image = rng.uniform(0.5, 80.0, shape).astype(np.float32)
+        image[rng.random(shape) < 0.3] = np.inf
+        want = minimum_filter(image, size=3, mode=("nearest", "wrap"))
+        np.testing.assert_array_equal(min_3x3(image), want)

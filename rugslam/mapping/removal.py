@@ -255,7 +255,8 @@ class StaticMapper:
         lap = self._lap("detections", lap)
         candidates, by_residual = 0, 0
         slots = self.map.slots_of(p.groups.keys)  # looked up once: residual test and insert
-        hits = self.map.hits_at(slots)  # likewise, the sweeps that established each voxel
+        rows = self.map.rows_at(slots)  # likewise their values, updated and written back by the insert
+        hits = self.map.hits_of(rows)  # the sweeps that established each voxel
         lap = self._lap("lookup", lap)
         if self.cfg.clean and self.cfg.residual and p.seen:
             voxel_dyn, candidates = self._by_residual(p, hits)
@@ -265,7 +266,7 @@ class StaticMapper:
             by_residual = len(extra)
             dyn[extra] = True
         lap = self._lap("residual", lap)
-        self._insert(p, dyn, slots, hits)
+        self._insert(p, dyn, slots, rows, hits)
         if len(p.valid_idx) == p.n_input:  # all valid: the labels are the decisions
             labels = moving_labels(dyn)
         else:
@@ -361,7 +362,9 @@ class StaticMapper:
         out[cand] = (free >= c.min_free_sweeps) & ~veto
         return out, len(cand)
 
-    def _insert(self, p: _Pending, dyn: np.ndarray, slots: np.ndarray, before: np.ndarray) -> None:
+    def _insert(
+        self, p: _Pending, dyn: np.ndarray, slots: np.ndarray, values: np.ndarray, before: np.ndarray
+    ) -> None:
         g = p.groups
         if len(g) == 0:
             return
@@ -383,7 +386,9 @@ class StaticMapper:
                 inten_s = inten_s.copy()
                 inten_s[rows] -= r_inten
             removed = (rows, r_sums, r_counts, r_inten)
-        slots = self.map.add_groups(g.keys, sums, counts, inten_s, p.index, slots=slots, removed=removed)
+        slots = self.map.add_groups(
+            g.keys, sums, counts, inten_s, p.index, slots=slots, removed=removed, rows=values
+        )
         # the surface learns each static voxel once, when it becomes established
         now = (before < self.cfg.established_sweeps) & (before + (counts > 0) >= self.cfg.established_sweeps)
         self.surface.add(self.map._sums[slots[now]] / self.map._counts[slots[now], None])

@@ -147,7 +147,7 @@ class StaticMap:
     @property
     def nbytes(self) -> int:
         """Bytes held by the map's arrays (table and values): grows with the voxels, not the sweeps."""
-        arrays = (self.index._keys, self.index._slots, self._block, self._removed)
+        arrays = (self.index._table, self._block, self._removed)
         return int(sum(a.nbytes for a in arrays))
 
     def add(self, points: np.ndarray, intensity: np.ndarray | None = None, sweep: int = 0) -> None:
@@ -166,6 +166,20 @@ class StaticMap:
         """Slot of each voxel key (-1 where the map has no entry)."""
         return self.index.lookup(np.asarray(keys, np.int64))
 
+    def rows_at(self, slots: np.ndarray) -> np.ndarray:
+        """A copy of each slot's value row (V, 9) (zeros for -1): read once for a sweep, its
+        decision reads them (:meth:`hits_of`) and :meth:`add_groups` writes them back."""
+        if len(self._block) == 0:
+            return np.zeros((len(slots), _COLS))
+        rows = np.take(self._block, np.maximum(slots, 0), axis=0)
+        rows[slots < 0] = 0.0
+        return rows
+
+    @staticmethod
+    def hits_of(rows: np.ndarray) -> np.ndarray:
+        """Sweeps that brought kept points, per value row of :meth:`rows_at` (int64)."""
+        return rows[:, _HITS].astype(np.int64)
+
     def add_groups(
         self,
         keys: np.ndarray,
@@ -175,18 +189,23 @@ class StaticMap:
         sweep: int = 0,
         slots: np.ndarray | None = None,
         removed: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None] | None = None,
+        rows: np.ndarray | None = None,
     ) -> np.ndarray:
         """Insert pre-grouped points: distinct voxel keys (V,), their kept points' sums (V, 3) m,
         counts (V,) (0 allowed) and intensity sums (V,); ``slots`` from :meth:`slots_of` when
-        the caller looked them up already; ``removed``: for the raw layer (``keep_raw`` maps),
-        the points of these voxels that were not kept, as (rows into ``keys`` (R,), their sums
-        (R, 3) m, counts (R,), intensity sums (R,) or None). Returns each voxel's slot."""
+        the caller looked them up already, and ``rows`` their :meth:`rows_at` (unchanged since:
+        they are updated and written back, not read again); ``removed``: for the raw layer
+        (``keep_raw`` maps), the points of these voxels that were not kept, as (rows into
+        ``keys`` (R,), their sums (R, 3) m, counts (R,), intensity sums (R,) or None). Returns
+        each voxel's slot."""
+        given = slots is not None and rows is not None
         slots = self.slots_of(keys) if slots is None else slots.copy()
         new = slots < 0
         slots[new] = self.index.insert(keys[new])
         n = self.index.slot_capacity
         self._block = _grown(self._block, n)
-        rows = np.take(self._block, slots, axis=0)
+        # a new voxel's slot is fresh or was freed (zeroed): its row starts at zeros either way
+        rows = rows if given else np.take(self._block, slots, axis=0)
         rows[:, _SX : _SZ + 1] += sums
         if intensity_sums is not None:
             rows[:, _INT] += intensity_sums

@@ -25,7 +25,6 @@ batch of array operations.
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import minimum_filter
 
 _F = np.float32
 _HALF_PI = _F(np.pi / 2)
@@ -84,18 +83,41 @@ class _Grid:
         row = np.clip(((elevation + _HALF_PI) * inv + _F(0.5)).astype(np.int64), 0, self.rows - 1)
         return row * self.cols + col, rng
 
-    def image(self, offsets: np.ndarray, dilate: bool) -> np.ndarray:
+    def nearest(self, offsets: np.ndarray) -> np.ndarray:
         """(rows, cols) float32 nearest range per pixel of offsets (N, 3) m from the origin
-        (0 = unknown); ``dilate``: the 3x3 minimum over pixels with returns (wrapping in azimuth)."""
+        (inf = no return)."""
         d = np.asarray(offsets, _F)
         pix, rng = self.project(d[:, 0], d[:, 1], d[:, 2])
         flat = np.full(self.pixels, np.inf, _F)
         np.minimum.at(flat, pix, rng)
-        image = flat.reshape(self.rows, self.cols)
+        return flat.reshape(self.rows, self.cols)
+
+    def image(self, offsets: np.ndarray, dilate: bool) -> np.ndarray:
+        """(rows, cols) float32 nearest range per pixel of offsets (N, 3) m from the origin
+        (0 = unknown); ``dilate``: the 3x3 minimum over pixels with returns (wrapping in azimuth)."""
+        image = self.nearest(offsets)
         if dilate:
-            image = minimum_filter(image, size=3, mode=("nearest", "wrap"))
+            image = min_3x3(image)
         image[np.isinf(image)] = 0.0
         return image
+
+
+def min_3x3(image: np.ndarray) -> np.ndarray:
+    """The minimum over each pixel's 3x3 neighbourhood of a (rows, cols) image: rows (elevation)
+    clamped at the edges, columns (azimuth) wrapping around.
+
+    What ``scipy.ndimage.minimum_filter(image, 3, mode=("nearest", "wrap"))`` gives (a minimum
+    is exact, so the very same values), as six in-place minima of shifted slices: some 4x
+    cheaper on a range image than the general filter."""
+    across = image.copy()  # along azimuth first: left and right neighbours, wrapping
+    np.minimum(across[:, 1:], image[:, :-1], out=across[:, 1:])
+    np.minimum(across[:, :1], image[:, -1:], out=across[:, :1])
+    np.minimum(across[:, :-1], image[:, 1:], out=across[:, :-1])
+    np.minimum(across[:, -1:], image[:, :1], out=across[:, -1:])
+    out = across.copy()  # then along elevation: the rows above and below (none past the edges)
+    np.minimum(out[1:], across[:-1], out=out[1:])
+    np.minimum(out[:-1], across[1:], out=out[:-1])
+    return out
 
 
 def _columns(q: np.ndarray) -> np.ndarray:
@@ -165,10 +187,13 @@ class FreeSpace:
         ``stamp_ns``; the oldest image goes when the ring is full."""
         origin = np.asarray(origin, float).reshape(3)
         slot = self._next
-        raw = self.grid.image(np.asarray(points_map, float) - origin, dilate=False)
-        self._raw[slot] = raw.ravel()
-        raw[raw == 0] = np.inf  # the 3x3 minimum over pixels with returns only
-        dilated = minimum_filter(raw, size=3, mode=("nearest", "wrap"))
+        nearest = self.grid.nearest(np.asarray(points_map, float) - origin)  # inf: no return
+        # a return at range 0 counts as none, as the stored image (0 = unknown) says
+        nearest[nearest == 0] = np.inf
+        dilated = min_3x3(nearest)  # the 3x3 minimum over pixels with returns only
+        raw = self._raw[slot].reshape(nearest.shape)
+        np.copyto(raw, nearest)
+        raw[np.isinf(nearest)] = 0.0
         dilated[np.isinf(dilated)] = 0.0
         self._images[slot] = dilated.ravel()
         self._origins[slot] = origin

@@ -5,8 +5,10 @@ new ones, in time proportional to the sweep (not to the map). A sorted key array
 ``np.searchsorted`` looks up fast but pays an O(map) ``np.insert`` per sweep; a Python dict
 costs some 100 bytes and 70 ns of interpreter time per key. This table does both in numpy:
 
-- a power-of-two table of keys (EMPTY = -1, TOMB = -2 for deleted entries, so probe chains
-  stay intact) and, beside it, the slot each key owns in the caller's dense value arrays;
+- a power-of-two table of entries, each a key (EMPTY = -1, TOMB = -2 for deleted entries, so
+  probe chains stay intact) and the slot that key owns in the caller's dense value arrays, side
+  by side in one 16-byte row: a lookup's random reads into a table of megabytes then miss the
+  cache once per probe, not once for the key and again for its slot;
 - a batch probes all its keys at once, one step of the chain per iteration, keeping only the
   unresolved ones (at load <= 1/2 linear probing needs about 1.5-2.5 probes on average);
 - a batch of new keys claims empty entries "write, then read back": where several claim the
@@ -39,9 +41,18 @@ class VoxelHash:
     def _alloc(self, bits: int) -> None:
         self._bits = bits
         self._mask = (1 << bits) - 1
-        self._keys = np.full(1 << bits, EMPTY, np.int64)
-        self._slots = np.full(1 << bits, -1, np.int64)
+        self._table = np.full((1 << bits, 2), EMPTY, np.int64)  # per entry: key, slot (-1: none)
         self._used = 0  # entries live or deleted (both lengthen probe chains)
+
+    @property
+    def _keys(self) -> np.ndarray:
+        """The key of each entry (a view: EMPTY, TOMB or a key)."""
+        return self._table[:, 0]
+
+    @property
+    def _slots(self) -> np.ndarray:
+        """The slot of each entry (a view: -1 where none)."""
+        return self._table[:, 1]
 
     def __len__(self) -> int:
         return self.live
@@ -55,24 +66,33 @@ class VoxelHash:
         h = keys.astype(np.uint64) * _GOLDEN  # wraps modulo 2^64 by design
         return (h >> np.uint64(64 - self._bits)).astype(np.int64)
 
+    def _find(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Table position and slot of each key, -1 (both) where absent."""
+        keys = np.asarray(keys, np.int64)
+        at, slots = np.full(len(keys), -1, np.int64), np.full(len(keys), -1, np.int64)
+        pos = self._hash(keys)
+        # the first probe of every key, whole arrays (most keys end there)
+        entries = np.take(self._table, pos, axis=0)  # key and slot: one read per probe
+        hit = entries[:, 0] == keys
+        np.copyto(at, pos, where=hit)
+        np.copyto(slots, entries[:, 1], where=hit)
+        todo = np.flatnonzero(~hit & (entries[:, 0] != EMPTY))  # TOMB or another key: probe on
+        pos = (pos[todo] + 1) & self._mask
+        while todo.size:
+            entries = np.take(self._table, pos, axis=0)
+            hit = entries[:, 0] == keys[todo]
+            at[todo[hit]], slots[todo[hit]] = pos[hit], entries[hit, 1]
+            go_on = ~hit & (entries[:, 0] != EMPTY)
+            todo, pos = todo[go_on], (pos[go_on] + 1) & self._mask
+        return at, slots
+
     def _positions(self, keys: np.ndarray) -> np.ndarray:
         """Table position of each key, -1 where absent."""
-        keys = np.asarray(keys, np.int64)
-        out = np.full(len(keys), -1, np.int64)
-        pos = self._hash(keys)
-        todo = np.arange(len(keys))
-        while todo.size:
-            stored = self._keys[pos]
-            hit = stored == keys[todo]
-            out[todo[hit]] = pos[hit]
-            go_on = ~hit & (stored != EMPTY)  # TOMB or another key: the chain goes on
-            todo, pos = todo[go_on], (pos[go_on] + 1) & self._mask
-        return out
+        return self._find(keys)[0]
 
     def lookup(self, keys: np.ndarray) -> np.ndarray:
         """Slot of each key (-1 where absent)."""
-        pos = self._positions(keys)
-        return np.where(pos >= 0, self._slots[np.maximum(pos, 0)], -1)
+        return self._find(keys)[1]
 
     def insert(self, keys: np.ndarray) -> np.ndarray:
         """Add keys that are absent and distinct (the caller checked with lookup); their new slots."""
@@ -94,13 +114,14 @@ class VoxelHash:
     def _place(self, keys: np.ndarray, slots: np.ndarray) -> None:
         pos = self._hash(keys)
         todo = np.arange(len(keys))
+        table_keys, table_slots = self._keys, self._slots
         while todo.size:
-            open_ = self._keys[pos] < 0  # EMPTY or TOMB: the key is absent, so either may take it
+            open_ = table_keys[pos] < 0  # EMPTY or TOMB: the key is absent, so either may take it
             cand, cpos = todo[open_], pos[open_]
-            was = self._keys[cpos]
-            self._keys[cpos] = keys[cand]  # several may write one entry: the last one stays
-            won = self._keys[cpos] == keys[cand]
-            self._slots[cpos[won]] = slots[cand[won]]
+            was = table_keys[cpos]
+            table_keys[cpos] = keys[cand]  # several may write one entry: the last one stays
+            won = table_keys[cpos] == keys[cand]
+            table_slots[cpos[won]] = slots[cand[won]]
             self._used += int(np.count_nonzero(was[won] == EMPTY))
             placed = np.zeros(len(todo), bool)
             placed[np.flatnonzero(open_)[won]] = True
@@ -111,8 +132,7 @@ class VoxelHash:
         pos = self._positions(np.unique(np.asarray(keys, np.int64)))
         pos = pos[pos >= 0]
         freed = self._slots[pos].copy()
-        self._keys[pos] = TOMB
-        self._slots[pos] = -1
+        self._table[pos] = (TOMB, -1)
         self._free = np.concatenate([self._free, freed])
         self.live -= len(pos)
         return freed
