@@ -16,8 +16,8 @@ last and marks a complete set:
 - ``tracks.csv`` / ``futures.csv``: confirmed tracks per sweep, their predicted positions
   (streamed);
 - ``config.yaml``: the effective configuration (written first);
-- ``timing.csv``: per sweep, the milliseconds of each stage and whether registration succeeded
-  (streamed);
+- ``timing.csv``: per sweep, the milliseconds of each stage and whether registration succeeded,
+  and the mapper's own time (:data:`MAPPER_TIMES`) (streamed);
 - ``summary.json``: the run in numbers (counts, failed / recovered registrations, per-stage ms,
   warnings such as implausible motion, tracks, removed points) and the config's hash (at the end).
 """
@@ -62,7 +62,17 @@ TRACK_COLUMNS = (
     "vx", "vy", "vz", "score",
 )  # fmt: skip
 
-#: The columns of timing.csv, in order.
+#: The mapper's own time, reported beside the stages (not a stage of the sweep's path: with
+#: ``mapping.thread`` it runs in a worker thread beside the next sweeps, so not in total_ms):
+#: the wall and the CPU ms (the mapper thread's) of the mapper calls that ended since the
+#: previous row. Inline (``mapping: {thread: false}``) that is this sweep's own call (the
+#: ``clean`` stage less the hand-over); in the thread, the calls that ended while this sweep was
+#: processed (the queue runs 1-2 sweeps behind). The column's mean is the mapper's time per
+#: sweep; what ends after the last row (the queue, the held sweeps committed at the end) is
+#: summary.json's ``mapper_end_ms``.
+MAPPER_TIMES = ("mapper", "mapper_cpu")
+
+#: The columns of timing.csv, in order (the mapper's times last, after total_ms).
 TIMING_COLUMNS = (
     "index",
     "stamp_ns",
@@ -76,6 +86,7 @@ TIMING_COLUMNS = (
     "degenerate",
     *(f"{stage}_ms" for stage in STAGES),
     "total_ms",
+    *(f"{name}_ms" for name in MAPPER_TIMES),
 )
 
 #: The files every run writes.
@@ -284,9 +295,11 @@ def timing_csv(sweeps: Sequence[SweepResult]) -> str:
     for s in sweeps:
         t = s.timing_ms
         stages = ",".join(f"{t.get(stage, 0.0):.2f}" for stage in STAGES)
+        total = sum(t.get(stage, 0.0) for stage in STAGES)
+        mapper = ",".join(f"{t.get(name, 0.0):.2f}" for name in MAPPER_TIMES)
         rows.append(
             f"{s.index},{s.stamp_ns},{s.num_points},{s.num_source},{int(s.keyframe)},{int(s.registered)},"
             f"{s.inlier_fraction:.3f},{s.aligned_fraction:.3f},{int(s.recovered)},{int(s.degenerate)},"
-            f"{stages},{sum(t.values()):.2f}"
+            f"{stages},{total:.2f},{mapper}"
         )
     return "\n".join(rows) + "\n"

@@ -178,6 +178,7 @@ class Pipeline:
         # the mapper decides each sweep delay_sweeps late and nothing upstream reads it: it can
         # work in a thread of its own while the next sweeps are registered and tracked
         self.mapping = MapperThread(self.mapper) if cfg.mapping.thread else None
+        self._mapper_reported = 0  # the mapper calls whose times a sweep's timing reported
         # the object stages: detection in the lidar frame, tracking in map with the estimated pose
         self.detector = LidarDetector(cfg.detection) if objects else None
         # the scene's memory (detection.context): past sweeps at their poses say which clusters
@@ -284,6 +285,7 @@ class Pipeline:
         t0 = time.perf_counter()
         result.labels = self._clean(result)  # dynamic points out, static map in
         sweep.timing_ms["clean"] = 1e3 * (time.perf_counter() - t0)
+        sweep.timing_ms["mapper"], sweep.timing_ms["mapper_cpu"] = self.mapper_times()
         self.sweeps.append(sweep)
         return result
 
@@ -340,6 +342,16 @@ class Pipeline:
             return self.mapping.submit(mapper_args)
         return self.mapper.add_sweep(*mapper_args())
 
+    def mapper_times(self) -> tuple[float, float]:
+        """Wall and CPU ms (the mapper thread's) of the mapper calls that ended since the last
+        ask: inline, this sweep's; in the worker thread, those it finished meanwhile (see
+        :data:`rugslam.outputs.MAPPER_TIMES`)."""
+        m = self.mapper
+        n = min(len(m.ms), len(m.cpu_ms))  # the worker appends to both: read what both hold
+        done = slice(self._mapper_reported, n)
+        self._mapper_reported = n
+        return float(sum(m.ms[done])), float(sum(m.cpu_ms[done]))
+
     def finish(self) -> list[tuple[int, np.ndarray]]:
         """End of the input (or an interrupted run): the labels of every sweep still held."""
         if self.mapping is not None:
@@ -384,6 +396,9 @@ class MapRun:
     interrupted: bool = False
     warnings: list[str] = field(default_factory=list)  # implausible motion, input findings
     report: Path | None = None  # report.html, once written
+    # wall and CPU ms of the mapper after the last sweep's timing row: the sweeps still in its
+    # queue and those it held, committed at the end (Pipeline.mapper_times after finish)
+    mapper_end_ms: tuple[float, float] = (0.0, 0.0)
 
     @property
     def sweeps(self) -> list[SweepResult]:
@@ -399,13 +414,14 @@ class MapRun:
     def summary(self) -> dict:
         """The run in numbers (summary.json): counts, per-stage ms, what was suspicious."""
         from rugslam import __version__
-        from rugslam.outputs import STAGES
+        from rugslam.outputs import MAPPER_TIMES, STAGES
 
         stage_ms = {}
-        for stage in STAGES:
+        for stage in (*STAGES, *MAPPER_TIMES):
             values = np.array([s.timing_ms.get(stage, 0.0) for s in self.sweeps])
             if len(values):
                 stage_ms[stage] = {"mean": float(values.mean()), "max": float(values.max())}
+        end_wall, end_cpu = self.mapper_end_ms
         return {
             "rugslam_version": __version__,
             "bag": str(self.plan.bag),
@@ -423,6 +439,7 @@ class MapRun:
             "raw_map_points": self.map_points,
             "static_map_points": self.static_points,
             "stage_ms": stage_ms,
+            "mapper_end_ms": {"wall": round(end_wall, 2), "cpu": round(end_cpu, 2)},
             "warnings": list(self.warnings),
         }
 
@@ -569,6 +586,7 @@ def run_map(
             # (the previous set comes back)
             with graceful_interrupt() as stop_writing:
                 writer.add_labels(pipeline.finish())
+                run.mapper_end_ms = pipeline.mapper_times()
                 run.results = pipeline.results()
                 run.warnings = _warnings(pipeline, run.results, cfg)
                 writer.finish(run.results, run.summary())

@@ -199,3 +199,49 @@ def test_mapper_thread_gives_the_inline_outputs(mapped, recording, tmp_path):
         assert (threaded / "labels" / name).read_bytes() == (out / "labels" / name).read_bytes()
     for name in ("static_map.pcd", "raw_map.pcd", "poses_tum.txt", "tracks.csv"):
         assert (threaded / name).read_bytes() == (out / name).read_bytes(), name
+
+
+def test_timing_reports_the_mappers_own_time(mapped):
+    """With the mapper in its thread (the default), its own time per sweep reaches timing.csv
+    (mapper_ms, mapper_cpu_ms, after total_ms) and summary.json; total_ms stays the stages' sum."""
+    _, out = mapped
+    lines = (out / "timing.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    assert header[-3:] == ["total_ms", "mapper_ms", "mapper_cpu_ms"]
+    table = np.array([[float(v) for v in r.split(",")] for r in lines[1:]])
+    beside = ("total_ms", "mapper_ms", "mapper_cpu_ms")
+    stages = [i for i, name in enumerate(header) if name.endswith("_ms") and name not in beside]
+    total = table[:, header.index("total_ms")]
+    np.testing.assert_allclose(total, table[:, stages].sum(axis=1), atol=0.006 * len(stages))
+    cpu = table[:, header.index("mapper_cpu_ms")]
+    assert (cpu >= 0).all() and cpu.sum() > 0 and (table[:, header.index("mapper_ms")] >= 0).all()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stage_ms"]["mapper_cpu"]["mean"] == pytest.approx(cpu.mean(), abs=0.01)
+    assert summary["stage_ms"]["mapper_cpu"]["max"] == pytest.approx(cpu.max(), abs=0.01)
+    assert summary["mapper_end_ms"]["cpu"] > 0  # the held sweeps, committed at the end
+
+
+@pytest.mark.parametrize("thread", [False, True])
+def test_mapper_times_account_for_every_mapper_call(recording, thread):
+    """Every mapper call's time is reported once: in the sweep rows (inline: each sweep its own
+    call) or, for what ends after the last row, in the end time."""
+    from rugslam.pipeline import Pipeline
+
+    cfg = Config.model_validate({"mapping": {"thread": thread}})
+    sweeps = 12
+    with open_bag(recording / "bag") as bag:
+        pipeline = Pipeline.from_bag(bag, cfg, objects=False)
+        for _, frame in zip(range(sweeps), pipeline.frames(bag), strict=False):
+            pipeline.step(frame)
+        pipeline.finish()
+        end_wall, end_cpu = pipeline.mapper_times()
+    mapper = pipeline.mapper
+    assert len(mapper.cpu_ms) == len(mapper.ms) == sweeps + 1  # one call per sweep, and finish
+    wall = [s.timing_ms["mapper"] for s in pipeline.sweeps]
+    cpu = [s.timing_ms["mapper_cpu"] for s in pipeline.sweeps]
+    assert sum(cpu) + end_cpu == pytest.approx(sum(mapper.cpu_ms), rel=1e-9)
+    assert sum(wall) + end_wall == pytest.approx(sum(mapper.ms), rel=1e-9)
+    assert pipeline.mapper_times() == (0.0, 0.0)  # nothing is reported twice
+    if not thread:
+        assert cpu == mapper.cpu_ms[:sweeps] and wall == mapper.ms[:sweeps]
+        assert end_cpu == mapper.cpu_ms[-1]

@@ -39,6 +39,7 @@ from rugslam.io.poses import read_tum
 from rugslam.objects.detection.sim_truth import read_truth
 from rugslam.objects.prediction.baselines import constant_velocity, kalman_filter, least_squares
 from rugslam.objects.tracking.ab3dmot import Ab3dmot, Ab3dmotSettings
+from rugslam.outputs import MAPPER_TIMES
 from rugslam.pipeline import run_map
 from rugslam.results import FutureTable, Results
 from rugslam.types import NS_PER_S, FrameDetections, SemanticClass, TrackReport
@@ -241,12 +242,16 @@ def main() -> int:
                 print(f"| {n} | {method} | {100 * q.pr:.2f} | {100 * q.rr:.2f} | {q.f1:.4f} |")
 
     print(f"\nTiming, mean ms per sweep (the paper: {PAPER_MS:.0f} ms per frame on a desktop GPU):")
-    stages = list(next(iter(rows.values()))["stage_ms"])
-    print("| scenario | " + " | ".join(stages) + " | total |")
-    print("|---|" + "---|" * (len(stages) + 1))
+    # the mapper's own times ran beside the stages (its thread): after the total, not in it
+    first = next(iter(rows.values()))["stage_ms"]
+    stages = [s for s in first if s not in MAPPER_TIMES]
+    beside = [s for s in MAPPER_TIMES if s in first]
+    print("| scenario | " + " | ".join(stages) + " | total |" + "".join(f" {s} |" for s in beside))
+    print("|---|" + "---|" * (len(stages) + 1 + len(beside)))
     for n, r in rows.items():
         ms = [r["stage_ms"][s]["mean"] for s in stages]
-        print(f"| {n} | " + " | ".join(f"{m:.1f}" for m in ms) + f" | {sum(ms):.1f} |")
+        own = "".join(f" {r['stage_ms'][s]['mean']:.1f} |" for s in beside)
+        print(f"| {n} | " + " | ".join(f"{m:.1f}" for m in ms) + f" | {sum(ms):.1f} |" + own)
     return 0
 
 

@@ -134,7 +134,9 @@ class StaticMapper:
         self.free = FreeSpace(self.cfg.range_image_resolution_deg, held)
         self.counts: list[SweepCounts] = []  # one per committed sweep
         self.ms: list[float] = []  # per add_sweep / finish call: wall time of the mapper
-        self.cpu_ms: list[float] = []  # the same calls' CPU time (this process), ms
+        # the same calls' CPU time, ms, of the thread that made them (the mapper's own, also in
+        # a worker thread: process time would count the other threads' work too)
+        self.cpu_ms: list[float] = []
         # CPU ms (this thread's) summed per stage: wall time is noise on a shared machine
         self.stage_ms: dict[str, float] = dict.fromkeys(STAGES, 0.0)
 
@@ -164,7 +166,7 @@ class StaticMapper:
         the sweep's detection boxes in ``map`` whose points are removed too (used only where
         ``detection_min_score`` is set).
         """
-        started, cpu = time.perf_counter(), time.process_time()
+        started, cpu = time.perf_counter(), time.thread_time()
         lap = time.thread_time()
         points_map = np.asarray(points_map, np.float64)[:, :3]
         n = len(points_map)
@@ -200,15 +202,15 @@ class StaticMapper:
         while len(self._pending) > self.cfg.delay_sweeps:
             done.append(self._commit(self._pending.popleft()))
         self.ms.append((time.perf_counter() - started) * 1000)
-        self.cpu_ms.append((time.process_time() - cpu) * 1000)
+        self.cpu_ms.append((time.thread_time() - cpu) * 1000)
         return done
 
     def finish(self) -> list[tuple[int, np.ndarray]]:
         """Commit every sweep still held (end of the bag, or an interrupted run)."""
-        started, cpu = time.perf_counter(), time.process_time()
+        started, cpu = time.perf_counter(), time.thread_time()
         done = [self._commit(self._pending.popleft()) for _ in range(len(self._pending))]
         self.ms.append((time.perf_counter() - started) * 1000)
-        self.cpu_ms.append((time.process_time() - cpu) * 1000)
+        self.cpu_ms.append((time.thread_time() - cpu) * 1000)
         return done
 
     def _lap(self, stage: str, since: float) -> float:

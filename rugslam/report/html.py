@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from rugslam.errors import RugslamError
-from rugslam.outputs import REPORT_NAME
+from rugslam.outputs import MAPPER_TIMES, REPORT_NAME
 from rugslam.report import figures
 from rugslam.results import Results, ResultsError
 from rugslam.types import NS_PER_S
@@ -36,7 +36,8 @@ class Timing:
 
 
 def read_timing(path: Path) -> Timing:
-    """The ``<stage>_ms`` columns of timing.csv (total_ms left out: it is their sum)."""
+    """The ``<stage>_ms`` columns of timing.csv (total_ms left out: it is their sum; the
+    mapper's own times too: they ran beside the stages, not in them)."""
     try:
         with path.open(newline="", encoding="utf-8") as f:
             rows = [r for r in csv.reader(f) if r]
@@ -44,7 +45,8 @@ def read_timing(path: Path) -> Timing:
         raise ResultsError(f"{path}: not readable ({type(exc).__name__})") from None
     if not rows:
         raise ResultsError(f"{path}: empty")
-    cols = [i for i, name in enumerate(rows[0]) if name.endswith("_ms") and name != "total_ms"]
+    beside = {"total_ms", *(f"{name}_ms" for name in MAPPER_TIMES)}
+    cols = [i for i, name in enumerate(rows[0]) if name.endswith("_ms") and name not in beside]
     try:
         ms = np.array([[float(r[i]) for i in cols] for r in rows[1:]], float).reshape(-1, len(cols))
     except (ValueError, IndexError) as exc:
