@@ -11,7 +11,10 @@ row per probe (calls, CPU ms per sweep, ms per call, share of the main thread's 
 the totals: decoding and the odometry's per-sweep preparation (``Odometry.prepare``: what
 ``rugslam map`` does in its reading thread, :mod:`rugslam.io.prefetch`; here timed on the main
 thread, apart), the main thread's CPU without them (what bounds a 2-core run), the process's
-CPU, wall time and the load average, as sweeps per CPU second and per wall second.
+CPU, wall time and the load average, as sweeps per CPU second and per wall second. With
+``--objects``, the mapper's own CPU per sweep (``StaticMapper.add_sweep``, timed in the thread
+that runs it: its worker with ``mapping.thread``, the default, where the ``clean`` row is only
+the main thread's hand-over) is also printed as median and mean per sweep.
 
 ``--cprofile K`` also prints cProfile's K functions with the most own time (wall clock).
 ``--blas-threads library`` lets numpy's BLAS start its own threads (rugslam map runs with one,
@@ -33,11 +36,16 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
+
 from rugslam.config import Config, load_config
 from rugslam.errors import RugslamError
 from rugslam.io.bag_reader import open_bag
 from rugslam.pipeline import Pipeline
 from rugslam.threads import single_threaded_blas
+
+#: The probe of the mapper's per-sweep call, reported also as median and mean per sweep.
+MAPPER = "mapper: removal + map update (its own thread)"
 
 #: (label, "module:attribute.path"): the functions timed. A name that does not resolve (code
 #: moved) is reported and skipped, so the tool outlives refactorings. Functions imported by
@@ -77,6 +85,9 @@ PROBES: list[tuple[str, str]] = [
     ("tracking", "rugslam.objects.tracking.fusion:FusionTracker.step"),
     ("prediction", "rugslam.objects.prediction.track_futures:TrackFutures.update"),
     ("clean", "rugslam.pipeline:Pipeline._clean"),
+    # the mapper's own work, timed in the thread that runs it (its worker with mapping.thread,
+    # the default, where the clean row above is only the hand-over)
+    (MAPPER, "rugslam.mapping.removal:StaticMapper.add_sweep"),
 ]
 
 
@@ -86,6 +97,7 @@ class Probes:
     def __init__(self) -> None:
         self.cpu_s: dict[str, float] = defaultdict(float)
         self.calls: dict[str, int] = defaultdict(int)
+        self.samples: dict[str, list[float]] = defaultdict(list)  # s, per call
         self.missing: list[str] = []
         self._undo: list[tuple[object, str, object]] = []
 
@@ -120,7 +132,7 @@ class Probes:
         return (owner, name) if present else (None, "")
 
     def _wrap(self, label: str, function):
-        cpu, calls = self.cpu_s, self.calls
+        cpu, calls, samples = self.cpu_s, self.calls, self.samples[label]
 
         @functools.wraps(function)
         def timed(*args, **kwargs):
@@ -128,8 +140,10 @@ class Probes:
             try:
                 return function(*args, **kwargs)
             finally:
-                cpu[label] += time.thread_time() - t0
+                spent = time.thread_time() - t0
+                cpu[label] += spent
                 calls[label] += 1
+                samples.append(spent)
 
         return timed
 
@@ -163,6 +177,8 @@ def profile(path: Path, cfg: Config, objects: bool, max_frames: int | None, cpro
                 else:
                     pipeline.odometry.process(frame)  # the odometry alone, as bench_lio.py times it
                 sweeps += 1
+            if objects and pipeline.mapping is not None:
+                pipeline.mapping.wait()  # the mapper thread's last sweeps, timed in it
             if profiler is not None:
                 profiler.disable()
             wall = time.perf_counter() - wall0
@@ -184,11 +200,21 @@ def profile(path: Path, cfg: Config, objects: bool, max_frames: int | None, cpro
             s, n = probes.cpu_s[label], probes.calls[label]
             # the reading thread's work is counted with decoding, not in the stages' total
             share = "in decoding" if "(reading thread)" in label else f"{100 * s / stages:.1f} %"
+            if label == MAPPER and pipeline.mapping is not None:
+                share = "in its thread"
             lines.append(
                 f"| {label.replace(' ', '&nbsp;', len(label) - len(label.lstrip()))} | {n} | "
                 f"{1e3 * s / sweeps:.2f} | {1e3 * s / n:.2f} | {share} |"
             )
     load = os.getloadavg()
+    if probes.samples[MAPPER]:
+        ms = 1e3 * np.array(probes.samples[MAPPER])
+        where = "its worker thread" if pipeline.mapping is not None else "inline"
+        lines += [
+            "",
+            f"mapper (removal + map update, {where}), CPU ms per sweep over {len(ms)} sweeps: "
+            f"median {np.median(ms):.1f}, mean {ms.mean():.1f}",
+        ]
     lines += [
         "",
         f"decoding + sweep preparation (the reading thread's work in rugslam map): "

@@ -53,10 +53,16 @@ class SurfaceCells:
         self._plane, self._stale = _grown(self._plane, n), _grown(self._stale, n)
         self._stale[slots] = True
         self._n[slots] += np.bincount(inv, minlength=len(uniq))
-        for a in range(3):
-            self._s1[slots, a] += np.bincount(inv, samples[:, a], len(uniq))
+        # the sums (3) and second moments (6) of every cell in one bincount over (cell, column):
+        # each bin adds its samples in their order, as a bincount per column would
+        values = np.empty((len(samples), 9))
+        values[:, 0:3] = samples
         for k, (a, b) in enumerate(_PAIRS):
-            self._s2[slots, k] += np.bincount(inv, samples[:, a] * samples[:, b], len(uniq))
+            values[:, 3 + k] = samples[:, a] * samples[:, b]
+        bins = (inv[:, None] * 9 + np.arange(9)).ravel()
+        moments = np.bincount(bins, values.ravel(), 9 * len(uniq)).reshape(-1, 9)
+        self._s1[slots] += moments[:, 0:3]
+        self._s2[slots] += moments[:, 3:9]
 
     def remove_cells(self, keys: np.ndarray) -> None:
         """Forget cells (e.g. under a deleted box); their slots are reused."""
