@@ -48,7 +48,7 @@ class VoxelGroups:
             return np.zeros(0, np.int64)
         lo, hi = self.starts[voxels], self.starts[voxels + 1]
         n = hi - lo
-        idx = np.repeat(lo - np.r_[0, np.cumsum(n)[:-1]], n) + np.arange(int(n.sum()))
+        idx = np.repeat(lo - (np.cumsum(n) - n), n) + np.arange(int(n.sum()))  # each run from its lo
         return self.order[idx]
 
 

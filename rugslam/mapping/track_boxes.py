@@ -92,7 +92,8 @@ class TrackBoxes:
                 born.append(h)
             if h.stamps and t.stamp_ns <= h.stamps[-1]:
                 continue  # a repeated report of the same instant
-            box = np.r_[np.asarray(t.box.center, float), t.box.yaw, np.asarray(t.box.size, float)]
+            centre, size = np.asarray(t.box.center, float), np.asarray(t.box.size, float)
+            box = np.concatenate([centre, [t.box.yaw], size])
             std = getattr(t, "position_std_m", None)
             h.stamps.append(int(t.stamp_ns))
             h.boxes.append(box)
@@ -141,19 +142,21 @@ class TrackBoxes:
         out = np.empty((len(t_ns), 7))
         for a in range(4):  # centre and (unwrapped) heading, linearly between reports
             out[:, a] = np.interp(rel, srel, boxes[:, a])
-        later = np.clip(np.searchsorted(srel, rel), 0, len(srel) - 1)
+        later = np.minimum(np.searchsorted(srel, rel), len(srel) - 1)
         out[:, 4:7] = boxes[later, 4:7]
         margin = self.s.box_margin_m + self.s.position_std_k * std[later]
-        before, after = rel < 0, rel > srel[-1]
-        dt_before = -rel[before]
-        out[before, :3] = boxes[0, :3] - vel[0] * dt_before[:, None]
-        margin[before] += self.s.extrapolation_growth_mps * dt_before
-        dt_after = rel[after] - srel[-1]
-        out[after, :3] = self._forward(h, boxes[-1], vel[-1], t_ns[after], dt_after)
-        margin[after] += self.s.extrapolation_growth_mps * dt_after
         valid = np.ones(len(t_ns), bool)
-        valid[before] = dt_before <= self.s.backward_horizon_s
-        valid[after] = dt_after <= self.s.forward_horizon_s
+        before, after = rel < 0, rel > srel[-1]
+        if before.any():  # (most calls have instants on one side only, or none)
+            dt_before = -rel[before]
+            out[before, :3] = boxes[0, :3] - vel[0] * dt_before[:, None]
+            margin[before] += self.s.extrapolation_growth_mps * dt_before
+            valid[before] = dt_before <= self.s.backward_horizon_s
+        if after.any():
+            dt_after = rel[after] - srel[-1]
+            out[after, :3] = self._forward(h, boxes[-1], vel[-1], t_ns[after], dt_after)
+            margin[after] += self.s.extrapolation_growth_mps * dt_after
+            valid[after] = dt_after <= self.s.forward_horizon_s
         return out, margin, valid
 
     @staticmethod
@@ -165,8 +168,8 @@ class TrackBoxes:
         if h.future is None or h.future_present_ns is None or h.future_step_ns <= 0:
             return cv
         f_t = h.future_present_ns + h.future_step_ns * np.arange(1, len(h.future) + 1)
-        ft = np.r_[h.future_present_ns, f_t].astype(np.float64)
-        fc = np.vstack([last[:3], h.future])
+        ft = np.concatenate([[h.future_present_ns], f_t]).astype(np.float64)
+        fc = np.concatenate([last[None, :3], h.future])
         inside = (t_ns >= ft[0]) & (t_ns <= ft[-1])
         for a in range(3):
             cv[inside, a] = np.interp(t_ns[inside].astype(np.float64), ft, fc[:, a])
