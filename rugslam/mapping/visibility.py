@@ -79,7 +79,10 @@ class _Grid:
         # pixel centres on multiples of the resolution (where a regular sensor's beams and
         # columns fire: their rays then fall inside pixels, not on the borders between them)
         inv = _F(1 / self.res)
-        col = ((azimuth + _F(np.pi)) * inv + _F(0.5)).astype(np.int64) % self.cols
+        col = ((azimuth + _F(np.pi)) * inv + _F(0.5)).astype(np.int64)
+        # col is in [0, cols] (azimuth in [-pi, pi]): the wrap of ``% cols`` is the one column
+        # past the end, and an integer remainder costs numpy 4x the whole projection's arithmetic
+        col[col >= self.cols] -= self.cols
         row = np.clip(((elevation + _HALF_PI) * inv + _F(0.5)).astype(np.int64), 0, self.rows - 1)
         return row * self.cols + col, rng
 
