@@ -22,8 +22,9 @@ Methods:
 - DUFOMap (optional extra ``.[baselines]``) at its paper's settings with the true poses, and
   with the poses that whole ``rugslam map`` run estimated (points placed with them);
 - Removert and ERASOR, written from their papers (rugslam.mapping.baselines), true poses.
-ms per sweep: the mapper's own CPU time per sweep (removal + map update; process time, so that
-jobs sharing the machine do not inflate it as they do wall time), bag decoding excluded; the
+ms per sweep: the mapper's own CPU time per sweep (removal + map update; the CPU time of the
+thread that ran it, ``StaticMapper.cpu_ms``, so that jobs sharing the machine do not inflate it
+as they do wall time), bag decoding excluded; the
 per-stage CPU times are printed under each row. Baselines: their CPU time per sweep likewise.
 """
 
