@@ -812,6 +812,16 @@ class MappingConfig(Section):
     delete_on_birth: bool = Field(
         True, description="on a track's first report, delete committed map voxels inside its box (bool)"
     )
+    bridge_max_gap_s: float = Field(
+        0.0,
+        ge=0,
+        description="s, a new track continuing a track lost at most this long before is bridged: its box "
+        "interpolated over the gap's sweeps still held (0 = off)",
+    )
+    bridge_gate_m: float = Field(
+        1.0, ge=0, description="m, the lost track's predicted centre must lie this close to the new one's"
+    )
+    bridge_gate_mps: float = Field(1.0, ge=0, description="m per s of gap, added to bridge_gate_m")
     detection_min_score: float | None = Field(
         None,
         ge=0,

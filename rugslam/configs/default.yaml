@@ -618,6 +618,12 @@ mapping:
   stationary_travel_m: 0.5
   # on a track's first report, delete committed map voxels inside its box (bool)
   delete_on_birth: true
+  # s, a new track continuing a track lost at most this long before is bridged: its box interpolated over the gap's sweeps still held (0 = off)
+  bridge_max_gap_s: 0.0
+  # m, the lost track's predicted centre must lie this close to the new one's
+  bridge_gate_m: 1.0
+  # m per s of gap, added to bridge_gate_m
+  bridge_gate_mps: 1.0
   # unitless (0..1), also remove the points inside every person / trolley / other detection box of the sweep scoring at least this (grown by box_margin_m, floor_margin_m below), though below detection.min_score the tracker never sees it; null = off (tracks only)
   detection_min_score: null
   # also remove by residual + free space, for what tracks miss (bool)

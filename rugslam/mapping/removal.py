@@ -62,6 +62,7 @@ from rugslam.io.labels import moving_labels
 from rugslam.mapping.static_map import StaticMap, VoxelGroups, group_by_voxel, points_in_boxes
 from rugslam.mapping.surface import SurfaceCells
 from rugslam.mapping.track_boxes import BoxSettings, TrackBoxes
+from rugslam.mapping.track_links import TrackLinker
 from rugslam.mapping.visibility import FreeSpace
 from rugslam.types import NS_PER_S, Futures, TrackedObject
 
@@ -128,6 +129,8 @@ class StaticMapper:
         self.map = StaticMap(voxel_m, keep_raw=True)  # kept points, and every point (raw layer)
         self.surface = SurfaceCells(self.cfg.surface_cell_m)
         self.tracks = TrackBoxes(box_settings(self.cfg))
+        c = self.cfg
+        self.links = TrackLinker(c.bridge_max_gap_s, c.bridge_gate_m, c.bridge_gate_mps)
         self._pending: deque[_Pending] = deque()
         # range images of the history + pending sweeps (one more: the sweep being committed)
         held = self.cfg.free_history_sweeps + self.cfg.delay_sweeps + 3
@@ -193,9 +196,13 @@ class StaticMapper:
         else:
             boxes = None
         self._pending.append(_Pending(index, n, idx, pts, t, inten, groups, sums, centroids, seen, boxes))
-        for h in self.tracks.update(tracks, futures):
+        born = self.tracks.update(tracks, futures)
+        for h in born:
             if self.cfg.delete_on_birth:
                 self.map.remove_box(h.boxes[-1], self.cfg.box_margin_m, self.cfg.floor_margin_m)
+        if born and self.cfg.bridge_max_gap_s > 0:  # an actor found again: the gap is one object
+            for b in self.links.bridges(self.tracks.tracks, born):
+                self.tracks.tracks[b.track_id] = b
         done = []
         while len(self._pending) > self.cfg.delay_sweeps:
             done.append(self._commit(self._pending.popleft()))
@@ -273,6 +280,7 @@ class StaticMapper:
         # images older than the history window are no longer needed
         self.free.drop_before(p.index - self.cfg.free_history_sweeps)
         self.tracks.prune(int(p.times_ns.min()) if len(p.times_ns) else 0)
+        self.links.forget(self.tracks.tracks)
         ms = (time.perf_counter() - started) * 1000
         self.counts.append(
             SweepCounts(p.index, len(p.points), by_tracks, by_residual, candidates, ms, by_detections)

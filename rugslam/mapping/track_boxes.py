@@ -14,6 +14,10 @@ and beyond those reports:
 - every box is grown by ``box_margin_m`` plus ``position_std_k`` times the track's position
   std when the record carries one (attribute ``position_std_m``), plus
   ``extrapolation_growth_mps`` per second of extrapolation (the prediction's error grows).
+
+A *bridge* (``span_only``, :mod:`rugslam.mapping.track_links`: one actor's lost track and the
+new track that found it again) has boxes only between its two reports, grown like an
+extrapolation by the time to the nearer report (its path in between is a guess).
 """
 
 from __future__ import annotations
@@ -57,6 +61,7 @@ class TrackHistory:
     future_present_ns: int | None = None
     future_step_ns: int = 0
     future: np.ndarray | None = None  # (F, 3) m: centre at present + (k + 1) * step
+    span_only: bool = False  # a bridge: boxes between its first and last report only
     _arrays: tuple[np.ndarray, ...] | None = field(default=None, repr=False, compare=False)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -154,6 +159,9 @@ class TrackBoxes:
         valid = np.ones(len(t_ns), bool)
         valid[before] = dt_before <= self.s.backward_horizon_s
         valid[after] = dt_after <= self.s.forward_horizon_s
+        if h.span_only:
+            valid &= ~(before | after)
+            margin += self.s.extrapolation_growth_mps * np.clip(np.minimum(rel, srel[-1] - rel), 0, None)
         return out, margin, valid
 
     @staticmethod
