@@ -809,6 +809,18 @@ class MappingConfig(Section):
     stationary_travel_m: float = Field(
         0.5, ge=0, description="m, a track that never left this radius counts as stationary"
     )
+    mover_backward_horizon_s: float | None = Field(
+        None,
+        ge=0,
+        description="s, backward_horizon_s for a track that moved (left stationary_travel_m); "
+        "null = the same",
+    )
+    mover_forward_horizon_s: float | None = Field(
+        None,
+        ge=0,
+        description="s, forward_horizon_s for a track that moved (left stationary_travel_m); "
+        "null = the same",
+    )
     delete_on_birth: bool = Field(
         True, description="on a track's first report, delete committed map voxels inside its box (bool)"
     )

@@ -616,6 +616,10 @@ mapping:
   remove_stationary: true
   # m, a track that never left this radius counts as stationary
   stationary_travel_m: 0.5
+  # s, backward_horizon_s for a track that moved (left stationary_travel_m); null = the same
+  mover_backward_horizon_s: null
+  # s, forward_horizon_s for a track that moved (left stationary_travel_m); null = the same
+  mover_forward_horizon_s: null
   # on a track's first report, delete committed map voxels inside its box (bool)
   delete_on_birth: true
   # s, a new track continuing a track lost at most this long before is bridged: its box interpolated over the gap's sweeps still held (0 = off)

@@ -110,6 +110,8 @@ def box_settings(cfg: MappingConfig) -> BoxSettings:
         cfg.extrapolation_growth_mps,
         cfg.remove_stationary,
         cfg.stationary_travel_m,
+        cfg.mover_backward_horizon_s,
+        cfg.mover_forward_horizon_s,
     )
 
 

@@ -15,6 +15,11 @@ and beyond those reports:
   std when the record carries one (attribute ``position_std_m``), plus
   ``extrapolation_growth_mps`` per second of extrapolation (the prediction's error grows).
 
+A track that has moved (its reports left ``stationary_travel_m`` of its first) may reach further
+in time: ``mover_backward_horizon_s`` / ``mover_forward_horizon_s`` where set. Why apart: a
+walker's path extrapolates well for seconds, while most tracks that never moved are false
+ones on trunks and posts, whose longer boxes would only take static points.
+
 A *bridge* (``span_only``, :mod:`rugslam.mapping.track_links`: one actor's lost track and the
 new track that found it again) has boxes only between its two reports, grown like an
 extrapolation by the time to the nearer report (its path in between is a guess).
@@ -46,6 +51,14 @@ class BoxSettings:
     extrapolation_growth_mps: float = default(MappingConfig, "extrapolation_growth_mps")
     remove_stationary: bool = default(MappingConfig, "remove_stationary")
     stationary_travel_m: float = default(MappingConfig, "stationary_travel_m")
+    mover_backward_horizon_s: float | None = default(MappingConfig, "mover_backward_horizon_s")
+    mover_forward_horizon_s: float | None = default(MappingConfig, "mover_forward_horizon_s")
+
+    @property
+    def longest_s(self) -> tuple[float, float]:
+        """s, the longest backward and forward horizons of any track."""
+        back = max(self.backward_horizon_s, self.mover_backward_horizon_s or 0.0)
+        return back, max(self.forward_horizon_s, self.mover_forward_horizon_s or 0.0)
 
 
 @dataclass
@@ -118,15 +131,14 @@ class TrackBoxes:
 
     def prune(self, before_ns: int) -> None:
         """Forget tracks whose boxes cannot reach instants after ``before_ns``."""
-        horizon = int(self.s.forward_horizon_s * NS_PER_S)
+        horizon = int(self.s.longest_s[1] * NS_PER_S)
         gone = [k for k, h in self.tracks.items() if h.stamps[-1] + horizon < before_ns]
         for k in gone:
             del self.tracks[k]
 
     def candidates(self, t0_ns: int, t1_ns: int) -> list[TrackHistory]:
         """Tracks whose boxes may exist in [t0_ns, t1_ns]."""
-        back = int(self.s.backward_horizon_s * NS_PER_S)
-        fwd = int(self.s.forward_horizon_s * NS_PER_S)
+        back, fwd = (int(x * NS_PER_S) for x in self.s.longest_s)
         out = []
         for h in self.tracks.values():
             if h.stamps[0] - back > t1_ns or h.stamps[-1] + fwd < t0_ns:
@@ -157,12 +169,24 @@ class TrackBoxes:
         out[after, :3] = self._forward(h, boxes[-1], vel[-1], t_ns[after], dt_after)
         margin[after] += self.s.extrapolation_growth_mps * dt_after
         valid = np.ones(len(t_ns), bool)
-        valid[before] = dt_before <= self.s.backward_horizon_s
-        valid[after] = dt_after <= self.s.forward_horizon_s
+        back_s, fwd_s = self.horizons(h)
+        valid[before] = dt_before <= back_s
+        valid[after] = dt_after <= fwd_s
         if h.span_only:
             valid &= ~(before | after)
             margin += self.s.extrapolation_growth_mps * np.clip(np.minimum(rel, srel[-1] - rel), 0, None)
         return out, margin, valid
+
+    def horizons(self, h: TrackHistory) -> tuple[float, float]:
+        """s, how far back and forward track ``h``'s box reaches (longer for a track that moved)."""
+        s = self.s
+        back, fwd = s.backward_horizon_s, s.forward_horizon_s
+        if s.mover_backward_horizon_s is None and s.mover_forward_horizon_s is None:
+            return back, fwd
+        if h.travel_m() < s.stationary_travel_m:
+            return back, fwd
+        mb, mf = s.mover_backward_horizon_s, s.mover_forward_horizon_s
+        return (back if mb is None else mb), (fwd if mf is None else mf)
 
     @staticmethod
     def _forward(
