@@ -857,6 +857,12 @@ class MappingConfig(Section):
     free_history_sweeps: int = Field(
         10, ge=0, description="past sweeps whose rays test a candidate for free space (count)"
     )
+    free_future_sweeps: int | None = Field(
+        None,
+        ge=0,
+        description="later sweeps (of the delay_sweeps held) whose rays also test a candidate (count; "
+        "null = all held)",
+    )
     range_image_resolution_deg: float = Field(1.0, gt=0, description="deg, pixel of the range images")
     free_margin_m: float = Field(0.3, ge=0, description="m, a ray must pass a point by this to see it free")
     free_margin_per_m: float = Field(0.01, ge=0, description="m per m of range, added to free_margin_m")

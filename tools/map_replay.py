@@ -131,8 +131,9 @@ class _Explaining(StaticMapper):
             code[cand[s <= c.residual_threshold]] = 1
             cand = cand[s > c.residual_threshold]
         if len(cand):
+            newest = None if c.free_future_sweeps is None else p.index + c.free_future_sweeps
             free, veto = self.free.votes(
-                p.centroids[cand], p.index, c.free_margin_m, c.free_margin_per_m, c.occupied_veto_s
+                p.centroids[cand], p.index, c.free_margin_m, c.free_margin_per_m, c.occupied_veto_s, newest
             )
             code[cand] = np.where(free < c.min_free_sweeps, 2, np.where(veto, 3, 4))
         self.why[p.index] = code

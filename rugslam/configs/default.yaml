@@ -644,6 +644,8 @@ mapping:
   residual_threshold: 3.0
   # past sweeps whose rays test a candidate for free space (count)
   free_history_sweeps: 10
+  # later sweeps (of the delay_sweeps held) whose rays also test a candidate (count; null = all held)
+  free_future_sweeps: null
   # deg, pixel of the range images
   range_image_resolution_deg: 1.0
   # m, a ray must pass a point by this to see it free

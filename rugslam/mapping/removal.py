@@ -39,9 +39,9 @@ its residual against the map's local plane, s = r_plane / sqrt(||P||)
 (:mod:`rugslam.mapping.surface`), must exceed ``residual_threshold`` (no surface: s = inf) to
 make it a candidate, and a candidate is removed only if the rays of at least
 ``min_free_sweeps`` other sweeps (the ``free_history_sweeps`` before it and the delayed ones
-after it; :mod:`rugslam.mapping.visibility`) passed through its place: seen free, so
-something moved there. A candidate in space no ray has crossed is new static structure
-coming into view, and is kept.
+after it, at most ``free_future_sweeps`` of them; :mod:`rugslam.mapping.visibility`) passed
+through its place: seen free, so something moved there. A candidate in space no ray has
+crossed is new static structure coming into view, and is kept.
 
 Labels are per input point (9 static, 251 moving, 0 where not valid); the maps hold voxel
 centroids of the kept points (static) and of every valid point (raw).
@@ -358,8 +358,9 @@ class StaticMapper:
         out = np.zeros(len(p.groups), bool)
         if len(cand) == 0:
             return out, 0
+        newest = None if c.free_future_sweeps is None else p.index + c.free_future_sweeps
         free, veto = self.free.votes(
-            p.centroids[cand], p.index, c.free_margin_m, c.free_margin_per_m, c.occupied_veto_s
+            p.centroids[cand], p.index, c.free_margin_m, c.free_margin_per_m, c.occupied_veto_s, newest
         )
         out[cand] = (free >= c.min_free_sweeps) & ~veto
         return out, len(cand)

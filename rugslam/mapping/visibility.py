@@ -188,7 +188,13 @@ class FreeSpace:
         return self.votes(q_map, exclude, margin_m, margin_per_m)[0]
 
     def votes(
-        self, q_map: np.ndarray, exclude: int, margin_m: float, margin_per_m: float = 0.0, veto_s: float = 0.0
+        self,
+        q_map: np.ndarray,
+        exclude: int,
+        margin_m: float,
+        margin_per_m: float = 0.0,
+        veto_s: float = 0.0,
+        newest: int | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Per point (M, 3) m, over the held sweeps other than ``exclude``: how many saw through
         it (their rays went beyond it by more than ``margin = margin_m + margin_per_m * range``),
@@ -198,8 +204,13 @@ class FreeSpace:
         Why the second: a moving object occupies its place only while it passes, so only sweeps
         near in time see it there; a place that a sweep long before or after also saw occupied
         is static structure that the other sweeps' rays happened to miss (a thin beam, a rail,
-        an edge between a scan pattern's rays), not something that moved through."""
-        use = np.flatnonzero((self._sweeps >= 0) & (self._sweeps != exclude))
+        an edge between a scan pattern's rays), not something that moved through.
+
+        ``newest``: only the held sweeps up to this index vote (None: all held)."""
+        held = (self._sweeps >= 0) & (self._sweeps != exclude)
+        if newest is not None:
+            held &= self._sweeps <= newest
+        use = np.flatnonzero(held)
         c = _columns(q_map)
         if len(use) == 0 or c.shape[1] == 0:
             return np.zeros(c.shape[1], np.int64), np.zeros(c.shape[1], bool)
