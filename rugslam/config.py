@@ -812,14 +812,17 @@ class MappingConfig(Section):
     mover_backward_horizon_s: float | None = Field(
         None,
         ge=0,
-        description="s, backward_horizon_s for a track that moved (left stationary_travel_m); "
+        description="s, backward_horizon_s for a mover (left stationary_travel_m, or mover_min_speed_mps); "
         "null = the same",
     )
     mover_forward_horizon_s: float | None = Field(
         None,
         ge=0,
-        description="s, forward_horizon_s for a track that moved (left stationary_travel_m); "
+        description="s, forward_horizon_s for a mover (left stationary_travel_m, or mover_min_speed_mps); "
         "null = the same",
+    )
+    mover_min_speed_mps: float = Field(
+        0.3, ge=0, description="m/s, a track whose reported speeds' median reaches this is a mover too"
     )
     delete_on_birth: bool = Field(
         True, description="on a track's first report, delete committed map voxels inside its box (bool)"

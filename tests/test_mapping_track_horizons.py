@@ -25,6 +25,9 @@ def test_a_walker_reaches_further_in_time_than_a_track_that_never_moved():
     assert boxes.boxes_at(walker, t)[2].tolist() == [True, True, True, True]
     assert boxes.boxes_at(post, t)[2].tolist() == [False, False, True, False]
     np.testing.assert_allclose(boxes.boxes_at(walker, t)[0][:, 0], [-1.8, -1.0, 2.0, 3.5])
+    # a track just born has not travelled, but its speed makes it a mover
+    boxes.update([record(11.1, 3, 0.0, 1.0)])
+    assert boxes.horizons(boxes.tracks[3]) == (2.0, 3.0)
     # the histories stay as long as the longest horizon needs them
     boxes.prune(int(13.9e9))
     assert 1 in boxes.tracks

@@ -616,10 +616,12 @@ mapping:
   remove_stationary: true
   # m, a track that never left this radius counts as stationary
   stationary_travel_m: 0.5
-  # s, backward_horizon_s for a track that moved (left stationary_travel_m); null = the same
+  # s, backward_horizon_s for a mover (left stationary_travel_m, or mover_min_speed_mps); null = the same
   mover_backward_horizon_s: null
-  # s, forward_horizon_s for a track that moved (left stationary_travel_m); null = the same
+  # s, forward_horizon_s for a mover (left stationary_travel_m, or mover_min_speed_mps); null = the same
   mover_forward_horizon_s: null
+  # m/s, a track whose reported speeds' median reaches this is a mover too
+  mover_min_speed_mps: 0.3
   # on a track's first report, delete committed map voxels inside its box (bool)
   delete_on_birth: true
   # s, a new track continuing a track lost at most this long before is bridged: its box interpolated over the gap's sweeps still held (0 = off)

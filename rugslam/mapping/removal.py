@@ -112,6 +112,7 @@ def box_settings(cfg: MappingConfig) -> BoxSettings:
         cfg.stationary_travel_m,
         cfg.mover_backward_horizon_s,
         cfg.mover_forward_horizon_s,
+        cfg.mover_min_speed_mps,
     )
 
 

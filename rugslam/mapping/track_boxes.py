@@ -15,10 +15,11 @@ and beyond those reports:
   std when the record carries one (attribute ``position_std_m``), plus
   ``extrapolation_growth_mps`` per second of extrapolation (the prediction's error grows).
 
-A track that has moved (its reports left ``stationary_travel_m`` of its first) may reach further
-in time: ``mover_backward_horizon_s`` / ``mover_forward_horizon_s`` where set. Why apart: a
-walker's path extrapolates well for seconds, while most tracks that never moved are false
-ones on trunks and posts, whose longer boxes would only take static points.
+A track that moves (its reports left ``stationary_travel_m`` of its first, or their median speed
+reaches ``mover_min_speed_mps``) may reach further in time: ``mover_backward_horizon_s`` /
+``mover_forward_horizon_s`` where set. Why apart: a walker's path extrapolates well for
+seconds, while most tracks that never moved are false ones on trunks and posts, whose longer
+boxes would only take static points.
 
 A *bridge* (``span_only``, :mod:`rugslam.mapping.track_links`: one actor's lost track and the
 new track that found it again) has boxes only between its two reports, grown like an
@@ -53,6 +54,7 @@ class BoxSettings:
     stationary_travel_m: float = default(MappingConfig, "stationary_travel_m")
     mover_backward_horizon_s: float | None = default(MappingConfig, "mover_backward_horizon_s")
     mover_forward_horizon_s: float | None = default(MappingConfig, "mover_forward_horizon_s")
+    mover_min_speed_mps: float = default(MappingConfig, "mover_min_speed_mps")
 
     @property
     def longest_s(self) -> tuple[float, float]:
@@ -177,13 +179,22 @@ class TrackBoxes:
             margin += self.s.extrapolation_growth_mps * np.clip(np.minimum(rel, srel[-1] - rel), 0, None)
         return out, margin, valid
 
+    def moved(self, h: TrackHistory) -> bool:
+        """Whether track ``h`` is a mover: it left ``stationary_travel_m`` of its first report, or
+        its reported speeds' median reaches ``mover_min_speed_mps`` (a track just born has not
+        travelled yet, but its velocity, estimated over its tentative frames, says so)."""
+        if h.travel_m() >= self.s.stationary_travel_m:
+            return True
+        speed = np.linalg.norm(h.arrays()[2][:, :2], axis=1)
+        return bool(np.median(speed) >= self.s.mover_min_speed_mps)
+
     def horizons(self, h: TrackHistory) -> tuple[float, float]:
         """s, how far back and forward track ``h``'s box reaches (longer for a track that moved)."""
         s = self.s
         back, fwd = s.backward_horizon_s, s.forward_horizon_s
         if s.mover_backward_horizon_s is None and s.mover_forward_horizon_s is None:
             return back, fwd
-        if h.travel_m() < s.stationary_travel_m:
+        if not self.moved(h):
             return back, fwd
         mb, mf = s.mover_backward_horizon_s, s.mover_forward_horizon_s
         return (back if mb is None else mb), (fwd if mf is None else mf)
