@@ -778,7 +778,10 @@ class MappingConfig(Section):
         True, description="remove dynamic points from static_map.pcd (bool; false = raw only)"
     )
     delay_sweeps: int = Field(
-        5, ge=0, description="sweeps held before commit, so late-confirmed tracks still clean them (count)"
+        20,
+        ge=0,
+        description="sweeps held before commit, so late-confirmed and found-again tracks still clean them "
+        "(count; 20 = 2 s at 10 Hz)",
     )
     thread: bool = Field(
         True,
@@ -787,7 +790,7 @@ class MappingConfig(Section):
     )
     box_margin_m: float = Field(0.3, ge=0, description="m, a track's box grown by this sideways and on top")
     floor_margin_m: float = Field(
-        0.3,
+        0.5,
         ge=0,
         description="m, and by this below (the box height is noisy; feet and wheels touch the ground)",
     )
@@ -810,13 +813,13 @@ class MappingConfig(Section):
         0.5, ge=0, description="m, a track that never left this radius counts as stationary"
     )
     mover_backward_horizon_s: float | None = Field(
-        None,
+        2.0,
         ge=0,
         description="s, backward_horizon_s for a mover (left stationary_travel_m, or mover_min_speed_mps); "
         "null = the same",
     )
     mover_forward_horizon_s: float | None = Field(
-        None,
+        2.0,
         ge=0,
         description="s, forward_horizon_s for a mover (left stationary_travel_m, or mover_min_speed_mps); "
         "null = the same",
@@ -828,7 +831,7 @@ class MappingConfig(Section):
         True, description="on a track's first report, delete committed map voxels inside its box (bool)"
     )
     bridge_max_gap_s: float = Field(
-        0.0,
+        4.0,
         ge=0,
         description="s, a new track continuing a track lost at most this long before is bridged: its box "
         "interpolated over the gap's sweeps still held (0 = off)",
@@ -861,7 +864,7 @@ class MappingConfig(Section):
         10, ge=0, description="past sweeps whose rays test a candidate for free space (count)"
     )
     free_future_sweeps: int | None = Field(
-        None,
+        5,
         ge=0,
         description="later sweeps (of the delay_sweeps held) whose rays also test a candidate (count; "
         "null = all held)",

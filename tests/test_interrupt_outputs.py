@@ -108,7 +108,9 @@ def _temporaries(folder: Path) -> list[Path]:
 
 def test_sigkill_leaves_whole_files_and_a_rerun_works(recording, sweep_sizes, tmp_path):
     out = tmp_path / "map"
-    proc = _start_map(recording / "bag", out)
+    short = tmp_path / "delay5.yaml"  # a short delay, so that labels stream within the 12 sweeps
+    short.write_text("mapping: {delay_sweeps: 5}\n")
+    proc = _start_map(recording / "bag", out, "--config", str(short))
     seen = _wait_for_sweeps(proc, out, 12)
     proc.send_signal(signal.SIGKILL)
     proc.communicate()

@@ -86,7 +86,7 @@ def test_tentative_frames_are_cleaned_once_the_track_is_confirmed(scene):
 
 
 def test_a_dead_tracks_predicted_box_keeps_removing_for_its_horizon(scene):
-    cfg = MappingConfig(residual=False, forward_horizon_s=0.5)
+    cfg = MappingConfig(residual=False, forward_horizon_s=0.5, mover_forward_horizon_s=None)
     _, labels = run(scene, cfg, lambda k: [person_track(k)] if k <= 10 else [])
     assert share(labels, scene, person, MOVING, range(11, 15)) == 1.0  # 0.5 s of constant velocity
     assert share(labels, scene, person, MOVING, range(20, SWEEPS)) == 0.0  # then nothing
@@ -145,8 +145,9 @@ def record(k_s: float, centre, velocity=(1.0, 0.0, 0.0)) -> TrackedObject:
 
 def test_box_interpolation_extrapolation_and_futures():
     s = BoxSettings(
-        box_margin_m=0.2, backward_horizon_s=0.3, forward_horizon_s=0.5, extrapolation_growth_mps=1.0
-    )
+        box_margin_m=0.2, backward_horizon_s=0.3, forward_horizon_s=0.5, extrapolation_growth_mps=1.0,
+        mover_backward_horizon_s=None, mover_forward_horizon_s=None,
+    )  # fmt: skip
     boxes = TrackBoxes(s)
     boxes.update([record(1.0, [0, 0, 0])])
     boxes.update([record(1.2, [0.2, 0, 0])])

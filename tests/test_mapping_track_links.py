@@ -60,7 +60,8 @@ def test_the_mapper_cleans_the_gap_between_two_tracks_of_one_walker():
             return [record(t, 2, t)]
         return []
 
-    base = dict(delay_sweeps=20, backward_horizon_s=0.0, forward_horizon_s=0.0, residual=False)
+    base = dict(delay_sweeps=20, backward_horizon_s=0.0, forward_horizon_s=0.0, residual=False,
+                mover_backward_horizon_s=None, mover_forward_horizon_s=None)  # fmt: skip
     for gap_s, expect in ((0.0, False), (3.0, True)):
         mapper = StaticMapper(MappingConfig(**base, bridge_max_gap_s=gap_s), voxel_m=0.2)
         labels = {}

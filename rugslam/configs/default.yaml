@@ -596,14 +596,14 @@ camera:
 mapping:
   # remove dynamic points from static_map.pcd (bool; false = raw only)
   clean: true
-  # sweeps held before commit, so late-confirmed tracks still clean them (count)
-  delay_sweeps: 5
+  # sweeps held before commit, so late-confirmed and found-again tracks still clean them (count; 20 = 2 s at 10 Hz)
+  delay_sweeps: 20
   # run the mapper in a worker thread beside the next sweeps (bool; same outputs, labels streamed up to 3 sweeps later; +19 % sweeps/s on 2 cores)
   thread: true
   # m, a track's box grown by this sideways and on top
   box_margin_m: 0.3
   # m, and by this below (the box height is noisy; feet and wheels touch the ground)
-  floor_margin_m: 0.3
+  floor_margin_m: 0.5
   # boxes also grown by this many track position stds, where given (unitless)
   position_std_k: 2.0
   # s, a new track's box extrapolated back over its tentative frames
@@ -617,15 +617,15 @@ mapping:
   # m, a track that never left this radius counts as stationary
   stationary_travel_m: 0.5
   # s, backward_horizon_s for a mover (left stationary_travel_m, or mover_min_speed_mps); null = the same
-  mover_backward_horizon_s: null
+  mover_backward_horizon_s: 2.0
   # s, forward_horizon_s for a mover (left stationary_travel_m, or mover_min_speed_mps); null = the same
-  mover_forward_horizon_s: null
+  mover_forward_horizon_s: 2.0
   # m/s, a track whose reported speeds' median reaches this is a mover too
   mover_min_speed_mps: 0.3
   # on a track's first report, delete committed map voxels inside its box (bool)
   delete_on_birth: true
   # s, a new track continuing a track lost at most this long before is bridged: its box interpolated over the gap's sweeps still held (0 = off)
-  bridge_max_gap_s: 0.0
+  bridge_max_gap_s: 4.0
   # m, the lost track's predicted centre must lie this close to the new one's
   bridge_gate_m: 1.0
   # m per s of gap, added to bridge_gate_m
@@ -647,7 +647,7 @@ mapping:
   # past sweeps whose rays test a candidate for free space (count)
   free_history_sweeps: 10
   # later sweeps (of the delay_sweeps held) whose rays also test a candidate (count; null = all held)
-  free_future_sweeps: null
+  free_future_sweeps: 5
   # deg, pixel of the range images
   range_image_resolution_deg: 1.0
   # m, a ray must pass a point by this to see it free
