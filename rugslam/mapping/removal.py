@@ -15,8 +15,11 @@ sweeps give free-space evidence about where an object has just been.
 
 **By tracks.** Every valid point inside a tracked box, the box taken at the point's own time
 (:mod:`rugslam.mapping.track_boxes`: interpolated, extrapolated back ``backward_horizon_s``
-and forward ``forward_horizon_s`` after the last report, by the predicted future when given),
-grown by ``box_margin_m`` (+ ``position_std_k`` stds), with only ``floor_margin_m`` below.
+and forward ``forward_horizon_s`` after the last report, by the predicted future when given;
+a mover's reach the ``mover_*_horizon_s``), grown by ``box_margin_m`` (+ ``position_std_k``
+stds), with only ``floor_margin_m`` below. A new track that continues a lost one
+(:mod:`rugslam.mapping.track_links`, ``bridge_max_gap_s``) is bridged: the box interpolated
+over the gap's sweeps still in the delay buffer.
 Tracks that never moved (a parked trolley) are removed too, by default
 (``remove_stationary``): the tracker reports only the dynamic classes, such an object is not
 infrastructure (it will be gone on the next visit), and the benchmark's truth counts every
