@@ -15,8 +15,11 @@ sweeps give free-space evidence about where an object has just been.
 
 **By tracks.** Every valid point inside a tracked box, the box taken at the point's own time
 (:mod:`rugslam.mapping.track_boxes`: interpolated, extrapolated back ``backward_horizon_s``
-and forward ``forward_horizon_s`` after the last report, by the predicted future when given),
-grown by ``box_margin_m`` (+ ``position_std_k`` stds), with only ``floor_margin_m`` below.
+and forward ``forward_horizon_s`` after the last report, by the predicted future when given;
+a mover's reach the ``mover_*_horizon_s``), grown by ``box_margin_m`` (+ ``position_std_k``
+stds), with only ``floor_margin_m`` below. A new track that continues a lost one
+(:mod:`rugslam.mapping.track_links`, ``bridge_max_gap_s``) is bridged: the box interpolated
+over the gap's sweeps still in the delay buffer.
 Tracks that never moved (a parked trolley) are removed too, by default
 (``remove_stationary``): the tracker reports only the dynamic classes, such an object is not
 infrastructure (it will be gone on the next visit), and the benchmark's truth counts every
@@ -39,9 +42,9 @@ its residual against the map's local plane, s = r_plane / sqrt(||P||)
 (:mod:`rugslam.mapping.surface`), must exceed ``residual_threshold`` (no surface: s = inf) to
 make it a candidate, and a candidate is removed only if the rays of at least
 ``min_free_sweeps`` other sweeps (the ``free_history_sweeps`` before it and the delayed ones
-after it; :mod:`rugslam.mapping.visibility`) passed through its place: seen free, so
-something moved there. A candidate in space no ray has crossed is new static structure
-coming into view, and is kept.
+after it, at most ``free_future_sweeps`` of them; :mod:`rugslam.mapping.visibility`) passed
+through its place: seen free, so something moved there. A candidate in space no ray has
+crossed is new static structure coming into view, and is kept.
 
 Labels are per input point (9 static, 251 moving, 0 where not valid); the maps hold voxel
 centroids of the kept points (static) and of every valid point (raw).
@@ -62,6 +65,7 @@ from rugslam.io.labels import moving_labels
 from rugslam.mapping.static_map import StaticMap, VoxelGroups, group_by_voxel, points_in_boxes
 from rugslam.mapping.surface import SurfaceCells
 from rugslam.mapping.track_boxes import BoxSettings, TrackBoxes
+from rugslam.mapping.track_links import TrackLinker
 from rugslam.mapping.visibility import FreeSpace
 from rugslam.types import NS_PER_S, Futures, TrackedObject
 
@@ -109,6 +113,9 @@ def box_settings(cfg: MappingConfig) -> BoxSettings:
         cfg.extrapolation_growth_mps,
         cfg.remove_stationary,
         cfg.stationary_travel_m,
+        cfg.mover_backward_horizon_s,
+        cfg.mover_forward_horizon_s,
+        cfg.mover_min_speed_mps,
     )
 
 
@@ -128,6 +135,8 @@ class StaticMapper:
         self.map = StaticMap(voxel_m, keep_raw=True)  # kept points, and every point (raw layer)
         self.surface = SurfaceCells(self.cfg.surface_cell_m)
         self.tracks = TrackBoxes(box_settings(self.cfg))
+        c = self.cfg
+        self.links = TrackLinker(c.bridge_max_gap_s, c.bridge_gate_m, c.bridge_gate_mps)
         self._pending: deque[_Pending] = deque()
         # range images of the history + pending sweeps (one more: the sweep being committed)
         held = self.cfg.free_history_sweeps + self.cfg.delay_sweeps + 3
@@ -195,9 +204,13 @@ class StaticMapper:
         else:
             boxes = None
         self._pending.append(_Pending(index, n, idx, pts, t, inten, groups, sums, centroids, seen, boxes))
-        for h in self.tracks.update(tracks, futures):
+        born = self.tracks.update(tracks, futures)
+        for h in born:
             if self.cfg.delete_on_birth:
                 self.map.remove_box(h.boxes[-1], self.cfg.box_margin_m, self.cfg.floor_margin_m)
+        if born and self.cfg.bridge_max_gap_s > 0:  # an actor found again: the gap is one object
+            for b in self.links.bridges(self.tracks.tracks, born):
+                self.tracks.tracks[b.track_id] = b
         done = []
         while len(self._pending) > self.cfg.delay_sweeps:
             done.append(self._commit(self._pending.popleft()))
@@ -278,6 +291,7 @@ class StaticMapper:
         # images older than the history window are no longer needed
         self.free.drop_before(p.index - self.cfg.free_history_sweeps)
         self.tracks.prune(int(p.times_ns.min()) if len(p.times_ns) else 0)
+        self.links.forget(self.tracks.tracks)
         ms = (time.perf_counter() - started) * 1000
         self.counts.append(
             SweepCounts(p.index, len(p.points), by_tracks, by_residual, candidates, ms, by_detections)
@@ -358,8 +372,9 @@ class StaticMapper:
         out = np.zeros(len(p.groups), bool)
         if len(cand) == 0:
             return out, 0
+        newest = None if c.free_future_sweeps is None else p.index + c.free_future_sweeps
         free, veto = self.free.votes(
-            p.centroids[cand], p.index, c.free_margin_m, c.free_margin_per_m, c.occupied_veto_s
+            p.centroids[cand], p.index, c.free_margin_m, c.free_margin_per_m, c.occupied_veto_s, newest
         )
         out[cand] = (free >= c.min_free_sweeps) & ~veto
         return out, len(cand)
