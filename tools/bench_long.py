@@ -1,7 +1,8 @@
 """Benchmark: `rugslam map` over a long simulated recording: resident memory and speed against time.
 
     python tools/bench_long.py [--scenario sim05] [--duration S] [--work DIR] [--interval S]
-                               [--beams N --columns N] [--no-camera]
+                               [--beams N --columns N] [--no-camera] [--max-frames N]
+    python tools/bench_long.py --recording SIM [--work DIR] [--max-frames N] [--tag T]
 
 The scenario (one of sim03..sim07) is simulated once with ``--duration`` seconds (its actors'
 routes lengthened to fit; the terrain, and so the area the robot can cover, stays the
@@ -9,14 +10,20 @@ scenario's) into ``DIR/<scenario>_<S>s[_<beams>x<columns>][_nocam]/`` and kept f
 ``--beams`` / ``--columns`` / ``--no-camera`` shrink the recording, not the scenario: at the
 scenario's 80 x 1800 lidar and 640 x 480 camera, 30 minutes are ~72 GB of bag (40 MB per
 recording second), more than a laptop (or this machine) keeps free; 32 x 1024 without camera
-are ~12 GB. Then `rugslam map` runs on
-its bag as a child process, and every ``--interval`` seconds of wall time the tool records the
-child's resident memory (RSS), its CPU time (user + system) and the sweeps it has finished (the
-lines of the streamed ``poses_tum.txt``). Written into ``DIR``:
+are ~12 GB. ``--recording SIM`` instead maps a recording that exists already (a `rugslam sim`
+folder, e.g. one an earlier run of this tool simulated): nothing is simulated, nothing is
+written into it. Then `rugslam map` runs on
+its bag as a child process (``--max-frames``: its first N sweeps only), and every
+``--interval`` seconds of wall time the tool records the child's resident memory (RSS), its CPU
+time (user + system, all threads, and the main thread's alone: the mapper and the bag reader
+run in threads of their own) and the sweeps it has finished (the lines of the streamed
+``poses_tum.txt``). Written into ``DIR`` (``<name>`` is the recording's folder name, then
+``_<N>f`` with ``--max-frames``, then ``_<tag>`` with ``--tag``):
 
-- ``long_<scenario>_<S>s.csv``: ``wall_s, cpu_s, rss_mb, sweeps, sweeps_per_wall_s,
-  sweeps_per_cpu_s`` per sample (speeds over the interval since the previous sample);
-- ``long_<scenario>_<S>s.png``: RSS and sweeps/s against the recording time processed.
+- ``long_<name>.csv``: ``wall_s, cpu_s, rss_mb, sweeps, sweeps_per_wall_s,
+  sweeps_per_cpu_s, main_cpu_s`` per sample (speeds over the interval since the previous sample);
+- ``long_<name>.png``: RSS and sweeps/s against the recording time processed;
+- ``long_<name>_map/``: the run's own files (its ``timing.csv`` has the per-stage ms).
 
 It prints the peak RSS, the RSS growth over the second half, and the speed of the first and
 the last window (5 recording minutes each, or a fifth of the run when it is shorter) in sweeps
@@ -47,6 +54,7 @@ class Sample:
     cpu_s: float  # child's user + system CPU time
     rss_mb: float  # child's resident set, MiB
     sweeps: int  # sweeps finished (streamed poses)
+    main_cpu_s: float = float("nan")  # the child's main thread's user + system CPU time
 
 
 def recording_name(scenario: str, duration_s: float, lidar: tuple[int, int] | None, camera: bool) -> str:
@@ -93,12 +101,26 @@ def count_lines(path: Path) -> int:
     return max(0, data.count(b"\n") - 1)
 
 
-def record(bag: Path, out: Path, interval_s: float) -> tuple[list[Sample], int]:
-    """Run `rugslam map` on ``bag`` into ``out``, sampling it; returns the samples and its exit code."""
+def main_thread_cpu_s(proc) -> float:
+    """s, user + system CPU time of ``proc``'s main thread (whose thread id is the process id
+    on Linux); NaN where the platform does not list threads."""
+    try:
+        return next(t.user_time + t.system_time for t in proc.threads() if t.id == proc.pid)
+    except (StopIteration, OSError, AttributeError):
+        return float("nan")
+
+
+def record(
+    bag: Path, out: Path, interval_s: float, max_frames: int | None = None
+) -> tuple[list[Sample], int]:
+    """Run `rugslam map` on ``bag`` into ``out`` (its first ``max_frames`` sweeps, or all),
+    sampling it; returns the samples and its exit code."""
     import psutil
 
     # no report.html: scoring a long run against its ground truth is not the run's cost
     argv = [sys.executable, "-m", "rugslam.cli", "map", str(bag), "-o", str(out), "-q", "--no-report"]
+    if max_frames is not None:
+        argv += ["--max-frames", str(max_frames)]
     start = time.monotonic()
     child = subprocess.Popen(argv, stdout=subprocess.DEVNULL)
     proc = psutil.Process(child.pid)
@@ -107,16 +129,18 @@ def record(bag: Path, out: Path, interval_s: float) -> tuple[list[Sample], int]:
         try:
             cpu = proc.cpu_times()
             rss = proc.memory_info().rss
+            main_cpu = main_thread_cpu_s(proc)
         except psutil.Error:  # ended between poll and the read
             break
         sweeps = count_lines(out / "poses_tum.txt")
-        samples.append(Sample(time.monotonic() - start, cpu.user + cpu.system, rss / 2**20, sweeps))
+        samples.append(Sample(time.monotonic() - start, cpu.user + cpu.system, rss / 2**20, sweeps, main_cpu))
         time.sleep(interval_s)
     return samples, child.wait()
 
 
-def window_speed(samples: list[Sample], first: bool, sweeps: int) -> float:
-    """Sweeps per CPU second over the first (or last) ``sweeps`` sweeps, from the samples."""
+def window_speed(samples: list[Sample], first: bool, sweeps: int, main: bool = False) -> float:
+    """Sweeps per CPU second over the first (or last) ``sweeps`` sweeps, from the samples
+    (``main``: per CPU second of the main thread alone)."""
     done = [s for s in samples if s.sweeps > 0]
     if len(done) < 2:
         return float("nan")
@@ -127,13 +151,15 @@ def window_speed(samples: list[Sample], first: bool, sweeps: int) -> float:
         # the first sample at the final count: what follows (the report, the map files) is no sweep
         b = next(s for s in done if s.sweeps == done[-1].sweeps)
         a = next((s for s in reversed(done) if b.sweeps - s.sweeps >= sweeps), done[0])
-    return (b.sweeps - a.sweeps) / max(b.cpu_s - a.cpu_s, 1e-9)
+    cpu_s = (b.main_cpu_s - a.main_cpu_s) if main else (b.cpu_s - a.cpu_s)
+    return (b.sweeps - a.sweeps) / max(cpu_s, 1e-9)
 
 
 def write_csv(samples: list[Sample], path: Path) -> None:
     with path.open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["wall_s", "cpu_s", "rss_mb", "sweeps", "sweeps_per_wall_s", "sweeps_per_cpu_s"])
+        w.writerow(["wall_s", "cpu_s", "rss_mb", "sweeps", "sweeps_per_wall_s", "sweeps_per_cpu_s",
+                    "main_cpu_s"])  # fmt: skip
         prev = None
         for s in samples:
             wall_rate = cpu_rate = float("nan")
@@ -141,7 +167,7 @@ def write_csv(samples: list[Sample], path: Path) -> None:
                 wall_rate = (s.sweeps - prev.sweeps) / max(s.wall_s - prev.wall_s, 1e-9)
                 cpu_rate = (s.sweeps - prev.sweeps) / max(s.cpu_s - prev.cpu_s, 1e-9)
             w.writerow([f"{s.wall_s:.1f}", f"{s.cpu_s:.2f}", f"{s.rss_mb:.1f}", s.sweeps,
-                        f"{wall_rate:.3f}", f"{cpu_rate:.3f}"])  # fmt: skip
+                        f"{wall_rate:.3f}", f"{cpu_rate:.3f}", f"{s.main_cpu_s:.2f}"])  # fmt: skip
             prev = s
 
 
@@ -186,18 +212,32 @@ def main() -> int:
     parser.add_argument("--beams", type=int, help="lidar beams (default: the scenario's)")
     parser.add_argument("--columns", type=int, help="lidar firings per revolution (default: the scenario's)")
     parser.add_argument("--no-camera", action="store_true", help="record no images")
+    parser.add_argument("--recording", type=Path,
+                        help="map this existing `rugslam sim` folder instead of simulating one")
+    parser.add_argument("--max-frames", type=int, help="map the first N sweeps only")
+    parser.add_argument("--tag", help="appended to the output names (e.g. before / after a change)")
     args = parser.parse_args()
     if (args.beams is None) != (args.columns is None):
         parser.error("--beams and --columns go together")
+    if args.max_frames is not None and args.max_frames < 2:
+        parser.error("--max-frames must be at least 2")
     lidar = None if args.beams is None else (args.beams, args.columns)
-    recording = simulate(args.scenario, args.duration, args.work, lidar, not args.no_camera)
+    if args.recording is not None:
+        recording = args.recording
+        if not (recording / "bag").exists():
+            parser.error(f"{recording}: no bag/ in it (expected a `rugslam sim` folder)")
+        args.work.mkdir(parents=True, exist_ok=True)
+    else:
+        recording = simulate(args.scenario, args.duration, args.work, lidar, not args.no_camera)
     name = "long_" + recording.name
-    samples, code = record(recording / "bag", args.work / f"{name}_map", args.interval)
+    name += f"_{args.max_frames}f" if args.max_frames is not None else ""
+    name += f"_{args.tag}" if args.tag else ""
+    samples, code = record(recording / "bag", args.work / f"{name}_map", args.interval, args.max_frames)
     if code != 0 or len(samples) < 3:
         print(f"bench_long: rugslam map exited {code} after {len(samples)} samples", file=sys.stderr)
         return 1
     write_csv(samples, args.work / f"{name}.csv")
-    plot(samples, args.work / f"{name}.png", f"rugslam map, {args.scenario} {args.duration / 60:g} min")
+    plot(samples, args.work / f"{name}.png", f"rugslam map, {recording.name}")
     total = samples[-1].sweeps
     window = int(min(WINDOW_S * LIDAR_HZ, total / 5))
     first, last = window_speed(samples, True, window), window_speed(samples, False, window)
@@ -210,6 +250,10 @@ def main() -> int:
           f"(second half {end - half.rss_mb:+.0f} MiB)")
     print(f"speed, sweeps per CPU second: first {window} sweeps {first:.2f}, last {window} sweeps {last:.2f} "
           f"({100 * (last / first - 1):+.1f} %)")
+    first_main = window_speed(samples, True, window, main=True)
+    last_main = window_speed(samples, False, window, main=True)
+    print(f"  per CPU second of the main thread alone: first {first_main:.2f}, last {last_main:.2f} "
+          f"({100 * (last_main / first_main - 1):+.1f} %)")
     print(f"curve: {args.work / name}.csv, {args.work / name}.png")
     return 0
 
