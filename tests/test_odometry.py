@@ -252,7 +252,7 @@ def keyframe(
     index: int, stamp_s: float, T_true: np.ndarray, T_est: np.ndarray, world: np.ndarray
 ) -> Keyframe:
     points = transform_points(np.linalg.inv(T_true), world).astype(np.float32)
-    return Keyframe(index, int(stamp_s * NS_PER_S), T_est, points, points)
+    return Keyframe(index, int(stamp_s * NS_PER_S), T_est, points)
 
 
 def test_loop_closure_recovers_the_drift_of_a_revisit():

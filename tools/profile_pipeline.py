@@ -53,7 +53,7 @@ PROBES: list[tuple[str, str]] = [
     ("  register + verify", "rugslam.slam.odometry:Odometry._register"),
     ("    register", "rugslam.slam.registration:register"),
     ("    aligned fraction", "rugslam.slam.verification:aligned_fraction"),
-    ("  keyframe clouds", "rugslam.slam.odometry:Odometry._keyframe_clouds"),
+    ("  keyframe cloud", "rugslam.slam.odometry:Odometry._keyframe_cloud"),
     ("  queue state", "rugslam.slam.odometry:Odometry._queue_state"),
     ("graph.update (iSAM2)", "rugslam.slam.graph:LioGraph.update"),
     ("commit", "rugslam.slam.odometry:Odometry.commit"),

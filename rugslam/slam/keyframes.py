@@ -4,8 +4,10 @@ A sweep becomes a keyframe when the lidar has moved ``distance_m`` or turned ``a
 the last keyframe (LIO-SAM: 1 m / 0.2 rad), or when ``max_interval_s`` has passed, so that IMU
 preintegration between two states never runs long enough for the bias to make it drift (a
 robot standing still would otherwise never make one). Each keyframe keeps its deskewed points
-in its own lidar frame: the local map and loop-closure submaps are rebuilt from them with the
-latest optimised poses, and the exported map is drawn from them.
+in its own lidar frame, at the registration resolution only: the local map and loop-closure
+submaps are rebuilt from them with the latest optimised poses. Keyframes are kept for the whole
+run (every one may close a loop), so what each holds is what the run's memory grows by; the
+exported maps are the static mapper's, not drawn from here.
 """
 
 from __future__ import annotations
@@ -46,7 +48,6 @@ class Keyframe:
     stamp_ns: int
     T_map_lidar: np.ndarray  # (4, 4), updated after every optimisation
     points: np.ndarray  # (N, 3) float32, deskewed, lidar frame, registration resolution
-    map_points: np.ndarray  # (M, 3) float32, deskewed, lidar frame, export resolution
 
     @property
     def position(self) -> np.ndarray:

@@ -115,7 +115,7 @@ class SweepEstimate:
     keyframe: bool
     solve: bool
     num_source: int
-    clouds: tuple[np.ndarray, np.ndarray] | None  # a keyframe's (registration, export) points
+    cloud: np.ndarray | None  # a keyframe's points at the registration resolution
     timing_ms: dict[str, float] = field(default_factory=dict)
     _points: np.ndarray | None = field(default=None, repr=False)
 
@@ -276,14 +276,14 @@ class Odometry:
         t2 = _timer()
 
         keyframe = self._is_keyframe(sweep.stamp_ns, T, reg, len(source))
-        clouds = self._keyframe_clouds(xyz_reg, times_reg, motion, deskew) if keyframe else None
+        cloud = self._keyframe_cloud(xyz_reg, times_reg, motion, deskew) if keyframe else None
         solve = keyframe and len(self._keyframes) > 0  # the first keyframe is the prior's X(0)
         if solve:
             self._queue_state(T, v_pred, reg, imu_live=len(imu) > 0)
         t3 = _timer()
         return SweepEstimate(
             sweep, valid, times_all, motion, deskew, T, T_imu, v_pred, reg, outcome, keyframe, solve,
-            len(source), clouds,
+            len(source), cloud,
             {"deskew": t1 - t0, "registration": t2 - t1, "graph": t3 - t2, "map": 0.0},
         )  # fmt: skip
 
@@ -462,9 +462,8 @@ class Odometry:
 
     def _add_keyframe(self, e: SweepEstimate) -> tuple[np.ndarray, np.ndarray]:
         """The solved keyframe joins the keyframes; returns its optimised pose and velocity."""
-        points, map_points = e.clouds
         j = len(self._keyframes)
-        self._keyframes.append(Keyframe(j, e.sweep.stamp_ns, e.T_map_lidar, points, map_points))
+        self._keyframes.append(Keyframe(j, e.sweep.stamp_ns, e.T_map_lidar, e.cloud))
         if not e.solve:  # the first keyframe is the prior's state X(0)
             return e.T_map_lidar, e.velocity
         loop = self.loops.detect(self._keyframes, j)
@@ -483,17 +482,20 @@ class Odometry:
             self._rebuild_local_map()
         return T_opt, self._nav.velocity if self.use_imu else e.velocity
 
-    def _keyframe_clouds(
+    def _keyframe_cloud(
         self, xyz: np.ndarray, times: np.ndarray, motion: SweepMotion, deskew: bool
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """A keyframe's deskewed sweep at the local map's resolution (registration targets) and
-        at the export resolution (the raw map), both float32 in its lidar frame."""
+    ) -> np.ndarray:
+        """A keyframe's deskewed sweep at the local map's resolution (registration targets),
+        float32 in its lidar frame. It is drawn from the sweep thinned to the export resolution
+        first (one point per ``map_export_voxel_m`` voxel, then per registration voxel), as the
+        keyframes always were: which point stands for a voxel, and so every pose, stays as it
+        was; the export-resolution cloud itself is not kept (nothing read it, and over a long
+        run it was most of the keyframes' memory)."""
         keep = one_per_voxel(xyz, self.slam.map_export_voxel_m)
         xyz, times = xyz[keep], times[keep]
         if len(xyz) and deskew:
             xyz = motion.apply(xyz, times)
-        coarse = xyz[one_per_voxel(xyz, self.settings.voxel_m)]
-        return coarse.astype(np.float32), xyz.astype(np.float32)
+        return xyz[one_per_voxel(xyz, self.settings.voxel_m)].astype(np.float32)
 
     def _map_moved_m(self) -> float:
         """m, how far the optimisation moved the keyframes from where the local map has them."""
