@@ -593,6 +593,12 @@ class Odometry:
         )
 
     @property
+    def local_map_size(self) -> int:
+        """What the registration target is built from: the local map's points (GICP) or the
+        voxel map's voxels (VGICP); bounded by the area within ``slam.map_radius_m``."""
+        return len(self._voxels) if self._voxels is not None else len(self._local)
+
+    @property
     def keyframe_list(self) -> Keyframes:
         return self._keyframes
 
