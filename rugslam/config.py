@@ -328,6 +328,17 @@ class SlamConfig(Section):
     map_rebuild_m: float = Field(
         0.02, ge=0, description="m, the local map is rebuilt when the graph moves its keyframes this much"
     )
+    # LIO-SAM thins its surrounding keyframes by position (surroundingKeyframeDensity, 2 m): a
+    # rebuild then costs what the area within map_radius_m holds, not how often it was driven
+    map_rebuild_cell_m: float = Field(
+        2.0,
+        ge=0,
+        description="m, a local-map rebuild takes the newest map_rebuild_per_cell keyframes of each cube "
+        "of this edge around the robot (0 = every keyframe within map_radius_m)",
+    )
+    map_rebuild_per_cell: int = Field(
+        3, ge=1, description="count, keyframes per map_rebuild_cell_m cube a rebuild takes at most"
+    )
     map_export_voxel_m: float = Field(0.2, gt=0, description="m, voxel size of the exported map.pcd")
 
     @model_validator(mode="after")

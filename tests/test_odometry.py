@@ -284,6 +284,21 @@ def test_loop_closure_rejects_a_wrong_place_and_a_recent_keyframe(method):
     assert young.candidates(keyframes, 1) == []
 
 
+def test_a_rebuild_takes_the_newest_keyframes_of_each_cell_however_often_it_was_driven():
+    keyframes = Keyframes()
+    points = np.zeros((1, 3), np.float32)
+    # ten passes over the same 4 m of track (positions 0.5 and 1.5 m share the first 2 m cell)
+    for k in range(40):
+        x = 0.5 + (k % 4)
+        keyframes.append(Keyframe(k, k * NS_PER_S, pose(x, 0.1, 0.0), points))
+    everything = keyframes.within(np.array([2.0, 0.0, 0.0]), 50.0)
+    assert len(everything) == 40  # the history: grows with every pass
+    thinned = keyframes.newest_per_cell(everything, 2.0, 3)
+    assert thinned == [33, 35, 36, 37, 38, 39]  # two cells, the newest three each, oldest first
+    assert keyframes.newest_per_cell(everything, 0.0, 3) == list(range(40))  # 0: all, as before
+    assert keyframes.newest_per_cell([], 2.0, 3) == []
+
+
 def test_voxel_map_keeps_one_centroid_per_voxel():
     grid = VoxelMap(1.0)
     grid.add(np.array([[0.1, 0.1, 0.1], [0.3, 0.5, 0.9], [np.nan, 0, 0]]))

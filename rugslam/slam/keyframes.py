@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from rugslam.config import SlamConfig, default
-from rugslam.geometry import rotation_angle, transform_points
+from rugslam.geometry import first_per_voxel, rotation_angle, transform_points, voxel_keys
 from rugslam.types import NS_PER_S
 
 
@@ -92,6 +92,17 @@ class Keyframes:
         tree = cKDTree(positions)
         found = tree.query_ball_point(np.asarray(position, dtype=np.float64), radius_m)
         return sorted(found, key=lambda i: float(np.linalg.norm(positions[i] - position)))
+
+    def newest_per_cell(self, indices: list[int], cell_m: float, per_cell: int) -> list[int]:
+        """The newest ``per_cell`` of ``indices`` in each cube of ``cell_m`` (m) of keyframe
+        positions, oldest first: keyframes bounded by the area they cover, not by how often
+        the robot came by (``cell_m`` 0: all of them)."""
+        ordered = sorted(indices)
+        if cell_m <= 0 or not ordered:
+            return ordered
+        keys = voxel_keys(np.array([self._items[i].position for i in ordered]), cell_m)
+        newest = first_per_voxel(keys[::-1], per_cell)[::-1]
+        return [i for i, keep in zip(ordered, newest.tolist(), strict=True) if keep]
 
     def submap(self, indices: list[int]) -> np.ndarray:
         """(N, 3) map-frame points of the given keyframes, stacked."""
