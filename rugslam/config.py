@@ -329,9 +329,12 @@ class SlamConfig(Section):
         0.02, ge=0, description="m, the local map is rebuilt when the graph moves its keyframes this much"
     )
     # LIO-SAM thins its surrounding keyframes by position (surroundingKeyframeDensity, 2 m): a
-    # rebuild then costs what the area within map_radius_m holds, not how often it was driven
+    # rebuild then costs what the area within map_radius_m holds, not how often it was driven.
+    # opt-in: on the first 3000 sweeps of the 10-minute sim05 run, 2.0 / 3 changed neither the
+    # speed (rebuilds are a few ms a sweep there) nor the ATE (22.4 against 23.3 mm); sim00_20s
+    # is byte-identical either way
     map_rebuild_cell_m: float = Field(
-        2.0,
+        0.0,
         ge=0,
         description="m, a local-map rebuild takes the newest map_rebuild_per_cell keyframes of each cube "
         "of this edge around the robot (0 = every keyframe within map_radius_m)",

@@ -417,7 +417,7 @@ slam:
   # m, the local map is rebuilt when the graph moves its keyframes this much
   map_rebuild_m: 0.02
   # m, a local-map rebuild takes the newest map_rebuild_per_cell keyframes of each cube of this edge around the robot (0 = every keyframe within map_radius_m)
-  map_rebuild_cell_m: 2.0
+  map_rebuild_cell_m: 0.0
   # count, keyframes per map_rebuild_cell_m cube a rebuild takes at most
   map_rebuild_per_cell: 3
   # m, voxel size of the exported map.pcd

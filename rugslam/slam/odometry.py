@@ -538,10 +538,10 @@ class Odometry:
         newest = self._keyframes.last.index  # _update_map adds it next
         near = [i for i in sorted(self._keyframes.within(position, self.slam.map_radius_m)) if i != newest]
         if self._voxels is None:
-            # GICP: a place driven through again and again is not rebuilt from every pass, only
-            # from the newest few keyframes of each cell (its latest views), so the rebuild costs
-            # what the area around the robot holds, not the run's length (a single pass rarely
-            # puts more than that in a cell: the same map)
+            # GICP, slam.map_rebuild_cell_m > 0: a place driven through again and again is not
+            # rebuilt from every pass, only from the newest few keyframes of each cell (its
+            # latest views), so the rebuild costs what the area around the robot holds, not the
+            # run's length (a single pass rarely puts more than that in a cell: the same map)
             s = self.slam
             near = self._keyframes.newest_per_cell(near, s.map_rebuild_cell_m, s.map_rebuild_per_cell)
         self._mapped_at = {i: self._keyframes[i].position.copy() for i in near}
