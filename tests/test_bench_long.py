@@ -15,7 +15,8 @@ def test_bench_long_maps_an_existing_recording_and_samples_both_cpu_clocks(tmp_p
     recording = small_recording(tmp_path_factory)
     before = sorted(p.relative_to(recording) for p in recording.rglob("*"))
     argv = [sys.executable, str(REPO / "tools" / "bench_long.py"), "--recording", str(recording),
-            "--work", str(tmp_path), "--max-frames", "20", "--interval", "0.2", "--tag", "t"]  # fmt: skip
+            "--work", str(tmp_path), "--max-frames", "20", "--interval", "0.2", "--tag", "t",
+            "--config", str(REPO / "tools" / "configs" / "rebuild_cells.yaml")]  # fmt: skip
     done = subprocess.run(argv, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     name = f"long_{recording.name}_20f_t"
@@ -28,6 +29,7 @@ def test_bench_long_maps_an_existing_recording_and_samples_both_cpu_clocks(tmp_p
     assert (tmp_path / f"{name}.png").stat().st_size > 0
     assert (tmp_path / f"{name}_map" / "timing.csv").read_text().count("\n") == 21  # header + 20 sweeps
     assert sorted(p.relative_to(recording) for p in recording.rglob("*")) == before  # read only
+    assert "map_rebuild_cell_m: 2.0" in (tmp_path / f"{name}_map" / "config.yaml").read_text()  # the overlay
 
 
 def test_bench_long_refuses_a_folder_without_a_bag(tmp_path):

@@ -2,7 +2,7 @@
 
     python tools/bench_long.py [--scenario sim05] [--duration S] [--work DIR] [--interval S]
                                [--beams N --columns N] [--no-camera] [--max-frames N]
-    python tools/bench_long.py --recording SIM [--work DIR] [--max-frames N] [--tag T]
+    python tools/bench_long.py --recording SIM [--work DIR] [--max-frames N] [--tag T] [--config FILE]
 
 The scenario (one of sim03..sim07) is simulated once with ``--duration`` seconds (its actors'
 routes lengthened to fit; the terrain, and so the area the robot can cover, stays the
@@ -13,7 +13,8 @@ recording second), more than a laptop (or this machine) keeps free; 32 x 1024 wi
 are ~12 GB. ``--recording SIM`` instead maps a recording that exists already (a `rugslam sim`
 folder, e.g. one an earlier run of this tool simulated): nothing is simulated, nothing is
 written into it. Then `rugslam map` runs on
-its bag as a child process (``--max-frames``: its first N sweeps only), and every
+its bag as a child process (``--max-frames``: its first N sweeps only; ``--config``: a YAML
+overlay for it), and every
 ``--interval`` seconds of wall time the tool records the child's resident memory (RSS), its CPU
 time (user + system, all threads, and the main thread's alone: the mapper and the bag reader
 run in threads of their own) and the sweeps it has finished (the lines of the streamed
@@ -111,16 +112,18 @@ def main_thread_cpu_s(proc) -> float:
 
 
 def record(
-    bag: Path, out: Path, interval_s: float, max_frames: int | None = None
+    bag: Path, out: Path, interval_s: float, max_frames: int | None = None, config: Path | None = None
 ) -> tuple[list[Sample], int]:
-    """Run `rugslam map` on ``bag`` into ``out`` (its first ``max_frames`` sweeps, or all),
-    sampling it; returns the samples and its exit code."""
+    """Run `rugslam map` on ``bag`` into ``out`` (its first ``max_frames`` sweeps, or all; with
+    the ``config`` overlay), sampling it; returns the samples and its exit code."""
     import psutil
 
     # no report.html: scoring a long run against its ground truth is not the run's cost
     argv = [sys.executable, "-m", "rugslam.cli", "map", str(bag), "-o", str(out), "-q", "--no-report"]
     if max_frames is not None:
         argv += ["--max-frames", str(max_frames)]
+    if config is not None:
+        argv += ["--config", str(config)]
     start = time.monotonic()
     child = subprocess.Popen(argv, stdout=subprocess.DEVNULL)
     proc = psutil.Process(child.pid)
@@ -216,6 +219,7 @@ def main() -> int:
                         help="map this existing `rugslam sim` folder instead of simulating one")
     parser.add_argument("--max-frames", type=int, help="map the first N sweeps only")
     parser.add_argument("--tag", help="appended to the output names (e.g. before / after a change)")
+    parser.add_argument("--config", type=Path, help="a YAML overlay for `rugslam map`")
     args = parser.parse_args()
     if (args.beams is None) != (args.columns is None):
         parser.error("--beams and --columns go together")
@@ -232,7 +236,10 @@ def main() -> int:
     name = "long_" + recording.name
     name += f"_{args.max_frames}f" if args.max_frames is not None else ""
     name += f"_{args.tag}" if args.tag else ""
-    samples, code = record(recording / "bag", args.work / f"{name}_map", args.interval, args.max_frames)
+    if args.config is not None and not args.config.is_file():
+        parser.error(f"{args.config}: no such config file")
+    out = args.work / f"{name}_map"
+    samples, code = record(recording / "bag", out, args.interval, args.max_frames, args.config)
     if code != 0 or len(samples) < 3:
         print(f"bench_long: rugslam map exited {code} after {len(samples)} samples", file=sys.stderr)
         return 1
