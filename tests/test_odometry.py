@@ -25,7 +25,7 @@ from rugslam.slam.keyframes import Keyframe, KeyframePolicy, Keyframes, transfor
 from rugslam.slam.loop_closure import LoopDetector
 from rugslam.slam.odometry import Odometry, OdometryError
 from rugslam.slam.registration import RegistrationSettings
-from rugslam.slam.voxel_target import VoxelTarget
+from rugslam.slam.voxel_target import CloudCache, VoxelTarget
 from rugslam.types import NS_PER_S, Frame, ImuSamples, Sweep
 
 
@@ -297,6 +297,24 @@ def test_a_rebuild_takes_the_newest_keyframes_of_each_cell_however_often_it_was_
     assert thinned == [33, 35, 36, 37, 38, 39]  # two cells, the newest three each, oldest first
     assert keyframes.newest_per_cell(everything, 0.0, 3) == list(range(40))  # 0: all, as before
     assert keyframes.newest_per_cell([], 2.0, 3) == []
+
+
+def test_a_rebuild_reinserts_a_cached_keyframe_cloud_as_if_estimated_anew():
+    T = pose(1.0, 0.0, 0.2)
+    points = transform_points(np.linalg.inv(T), forest())
+    settings = RegistrationSettings(method="vgicp")
+    fresh = VoxelTarget(settings, horizon=5)
+    fresh.insert(points, T)
+    cache = CloudCache(2)
+    VoxelTarget(settings, 5, cache=cache).insert(points, pose(0, 0, 0), key=7)  # first seen elsewhere
+    assert len(cache) == 1
+    rebuilt = VoxelTarget(settings, 5, cache=cache)
+    rebuilt.insert(np.zeros((0, 3)), T, key=7)  # the cache's cloud and covariances, at the new pose
+    np.testing.assert_allclose(rebuilt.xyz, fresh.xyz, atol=1e-9)
+    assert len(rebuilt) == len(fresh) > 100
+    for key in (8, 9):
+        cache.put(key, cache.get(7))
+    assert len(cache) == 2 and cache.get(7) is None  # bounded: the oldest goes
 
 
 def test_voxel_map_keeps_one_centroid_per_voxel():

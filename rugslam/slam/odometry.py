@@ -55,7 +55,7 @@ from rugslam.slam.registration import (
     Target,
 )
 from rugslam.slam.verification import CheckSettings, ImuAgreement, Outcome, Verifier
-from rugslam.slam.voxel_target import VoxelTarget
+from rugslam.slam.voxel_target import CloudCache, VoxelTarget
 from rugslam.types import NS_PER_S, Frame, ImuSamples, Sweep, Trajectory
 
 if TYPE_CHECKING:
@@ -194,6 +194,8 @@ class Odometry:
         # keyframe); a voxel no keyframe of the last map_radius_m of travel touched is dropped.
         # GICP: the target is rebuilt from the local map at every keyframe (the older way).
         self._horizon = max(1, math.ceil(slam.map_radius_m / slam.keyframe_distance_m))
+        # the last horizon's keyframes' clouds with covariances: what a voxel-map rebuild re-inserts
+        self._clouds = CloudCache(self._horizon + 1)
         self._voxels = self._voxel_target() if self.settings.method == "vgicp" else None
         self._target: Target | VoxelTarget | None = None
         self._unbuilt = 0  # GICP: keyframes added to the local map since the target was built
@@ -511,7 +513,7 @@ class Odometry:
         kf = self._keyframes.last
         self._mapped_at[kf.index] = kf.position.copy()
         if self._voxels is not None:
-            self._voxels.insert(self._map_cloud(kf), kf.T_map_lidar)
+            self._voxels.insert(self._map_cloud(kf), kf.T_map_lidar, key=kf.index)
             self._target = self._voxels if len(self._voxels) >= MIN_POINTS else None
             return
         self._local.add(kf.points_in_map(), kf.position)
@@ -549,14 +551,14 @@ class Odometry:
             self._voxels = self._voxel_target()
             for i in near[-self._horizon :]:
                 kf = self._keyframes[i]
-                self._voxels.insert(self._map_cloud(kf), kf.T_map_lidar, refresh=False)
+                self._voxels.insert(self._map_cloud(kf), kf.T_map_lidar, refresh=False, key=kf.index)
             return  # _update_map inserts the newest keyframe and refreshes the tree
         self._local = LocalMap(self.slam.map_voxel_m, self.slam.map_points_per_voxel, self.slam.map_radius_m)
         self._local.add(self._keyframes.submap(near), position)  # oldest first: they win full voxels
         self._moved = True
 
     def _voxel_target(self) -> VoxelTarget:
-        return VoxelTarget(self.settings, self._horizon, self.slam.vgicp_context_keyframes)
+        return VoxelTarget(self.settings, self._horizon, self.slam.vgicp_context_keyframes, self._clouds)
 
     def _is_keyframe(self, stamp_ns: int, T: np.ndarray, reg: Registration | None, num_source: int) -> bool:
         if not self._keyframes:

@@ -22,7 +22,7 @@ than the map itself, so it is cheap to rebuild per keyframe) and :attr:`xyz` the
 
 from __future__ import annotations
 
-from collections import deque
+from collections import OrderedDict, deque
 
 import numpy as np
 import small_gicp
@@ -31,12 +31,40 @@ from rugslam.geometry import transform_points
 from rugslam.slam.registration import RegistrationError, RegistrationSettings
 
 
+class CloudCache:
+    """The newest ``size`` keyframes' clouds with their covariances, by keyframe index.
+
+    A keyframe's covariances are estimated in its own frame, so when the graph moves it only
+    its pose changes: a rebuild of the voxel map re-inserts the cached cloud at the new pose
+    instead of estimating them again (a k-nearest-neighbour search and a fit per point, most of
+    a rebuild's cost). Bounded, so its memory does not grow with the run.
+    """
+
+    def __init__(self, size: int):
+        self.size = max(int(size), 1)
+        self._items: OrderedDict[int, small_gicp.PointCloud] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def get(self, key: int) -> small_gicp.PointCloud | None:
+        return self._items.get(key)
+
+    def put(self, key: int, cloud: small_gicp.PointCloud) -> None:
+        self._items[key] = cloud
+        self._items.move_to_end(key)
+        while len(self._items) > self.size:
+            self._items.popitem(last=False)
+
+
 class VoxelTarget:
     """A VGICP registration target that grows by :meth:`insert` (duck-types
     :class:`rugslam.slam.registration.Target`: ``settings``, ``voxels``, ``tree``, ``xyz``,
     ``len``)."""
 
-    def __init__(self, settings: RegistrationSettings, horizon: int, context: int = 0):
+    def __init__(
+        self, settings: RegistrationSettings, horizon: int, context: int = 0, cache: CloudCache | None = None
+    ):
         if settings.method != "vgicp":
             raise RegistrationError(f"a voxel target registers with vgicp, not {settings.method}")
         self.settings = settings
@@ -49,6 +77,9 @@ class VoxelTarget:
         # the last `context` insertions' points (map frame): a new keyframe's covariances are
         # estimated together with them (see insert)
         self._context: deque[np.ndarray] = deque(maxlen=max(int(context), 0))
+        # keyframes' clouds with covariances, shared with the next voxel map (a rebuild); not
+        # with context keyframes: there the covariances depend on the neighbours inserted before
+        self._cache = cache if not self._context.maxlen else None
 
     def __len__(self) -> int:
         """Voxels in the map."""
@@ -59,13 +90,22 @@ class VoxelTarget:
         """(V, 3) m, map frame: the voxel means (what :attr:`tree` indexes)."""
         return self._xyz
 
-    def insert(self, points_lidar: np.ndarray, T_map_lidar: np.ndarray, refresh: bool = True) -> None:
+    def insert(
+        self, points_lidar: np.ndarray, T_map_lidar: np.ndarray, refresh: bool = True, key: int | None = None
+    ) -> None:
         """Add a keyframe's points (lidar frame, (N, 3) m, already downsampled) at its pose.
 
         Their covariances come from their own neighbourhoods in the cloud (``neighbors``
         points). ``refresh=False`` defers the verification tree (several keyframes in a row:
-        call :meth:`refresh` after the last).
+        call :meth:`refresh` after the last). ``key`` (the keyframe's index) looks the cloud
+        and its covariances up in the cache first, and keeps them there.
         """
+        cached = self._cache.get(key) if self._cache is not None and key is not None else None
+        if cached is not None:  # the same points as before: the same covariances, at the new pose
+            self.voxels.insert(cached, np.asarray(T_map_lidar, dtype=np.float64))
+            if refresh:
+                self.refresh()
+            return
         points = np.ascontiguousarray(np.asarray(points_lidar, dtype=np.float64)[:, :3])
         points = points[np.all(np.isfinite(points), axis=1)]
         T = np.asarray(T_map_lidar, dtype=np.float64)
@@ -85,6 +125,8 @@ class VoxelTarget:
             tree = small_gicp.KdTree(cloud, num_threads=self.settings.num_threads)
             small_gicp.estimate_covariances(cloud, tree, self.settings.neighbors, self.settings.num_threads)
             self.voxels.insert(cloud, T)
+            if self._cache is not None and key is not None:
+                self._cache.put(key, cloud)
         if refresh:
             self.refresh()
 
