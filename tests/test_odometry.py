@@ -25,7 +25,7 @@ from rugslam.slam.keyframes import Keyframe, KeyframePolicy, Keyframes, transfor
 from rugslam.slam.loop_closure import LoopDetector
 from rugslam.slam.odometry import Odometry, OdometryError
 from rugslam.slam.registration import RegistrationSettings
-from rugslam.slam.voxel_target import VoxelTarget
+from rugslam.slam.voxel_target import CloudCache, VoxelTarget
 from rugslam.types import NS_PER_S, Frame, ImuSamples, Sweep
 
 
@@ -252,7 +252,7 @@ def keyframe(
     index: int, stamp_s: float, T_true: np.ndarray, T_est: np.ndarray, world: np.ndarray
 ) -> Keyframe:
     points = transform_points(np.linalg.inv(T_true), world).astype(np.float32)
-    return Keyframe(index, int(stamp_s * NS_PER_S), T_est, points, points)
+    return Keyframe(index, int(stamp_s * NS_PER_S), T_est, points)
 
 
 def test_loop_closure_recovers_the_drift_of_a_revisit():
@@ -282,6 +282,39 @@ def test_loop_closure_rejects_a_wrong_place_and_a_recent_keyframe(method):
     assert detector.detect(keyframes, 1) is None
     young = LoopDetector(RegistrationSettings(), radius_m=5.0, min_age_s=90.0, min_inlier_fraction=0.5)
     assert young.candidates(keyframes, 1) == []
+
+
+def test_a_rebuild_takes_the_newest_keyframes_of_each_cell_however_often_it_was_driven():
+    keyframes = Keyframes()
+    points = np.zeros((1, 3), np.float32)
+    # ten passes over the same 4 m of track (positions 0.5 and 1.5 m share the first 2 m cell)
+    for k in range(40):
+        x = 0.5 + (k % 4)
+        keyframes.append(Keyframe(k, k * NS_PER_S, pose(x, 0.1, 0.0), points))
+    everything = keyframes.within(np.array([2.0, 0.0, 0.0]), 50.0)
+    assert len(everything) == 40  # the history: grows with every pass
+    thinned = keyframes.newest_per_cell(everything, 2.0, 3)
+    assert thinned == [33, 35, 36, 37, 38, 39]  # two cells, the newest three each, oldest first
+    assert keyframes.newest_per_cell(everything, 0.0, 3) == list(range(40))  # 0: all, as before
+    assert keyframes.newest_per_cell([], 2.0, 3) == []
+
+
+def test_a_rebuild_reinserts_a_cached_keyframe_cloud_as_if_estimated_anew():
+    T = pose(1.0, 0.0, 0.2)
+    points = transform_points(np.linalg.inv(T), forest())
+    settings = RegistrationSettings(method="vgicp")
+    fresh = VoxelTarget(settings, horizon=5)
+    fresh.insert(points, T)
+    cache = CloudCache(2)
+    VoxelTarget(settings, 5, cache=cache).insert(points, pose(0, 0, 0), key=7)  # first seen elsewhere
+    assert len(cache) == 1
+    rebuilt = VoxelTarget(settings, 5, cache=cache)
+    rebuilt.insert(np.zeros((0, 3)), T, key=7)  # the cache's cloud and covariances, at the new pose
+    np.testing.assert_allclose(rebuilt.xyz, fresh.xyz, atol=1e-9)
+    assert len(rebuilt) == len(fresh) > 100
+    for key in (8, 9):
+        cache.put(key, cache.get(7))
+    assert len(cache) == 2 and cache.get(7) is None  # bounded: the oldest goes
 
 
 def test_voxel_map_keeps_one_centroid_per_voxel():

@@ -4,8 +4,10 @@ A sweep becomes a keyframe when the lidar has moved ``distance_m`` or turned ``a
 the last keyframe (LIO-SAM: 1 m / 0.2 rad), or when ``max_interval_s`` has passed, so that IMU
 preintegration between two states never runs long enough for the bias to make it drift (a
 robot standing still would otherwise never make one). Each keyframe keeps its deskewed points
-in its own lidar frame: the local map and loop-closure submaps are rebuilt from them with the
-latest optimised poses, and the exported map is drawn from them.
+in its own lidar frame, at the registration resolution only: the local map and loop-closure
+submaps are rebuilt from them with the latest optimised poses. Keyframes are kept for the whole
+run (every one may close a loop), so what each holds is what the run's memory grows by; the
+exported maps are the static mapper's, not drawn from here.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from rugslam.config import SlamConfig, default
-from rugslam.geometry import rotation_angle, transform_points
+from rugslam.geometry import first_per_voxel, rotation_angle, transform_points, voxel_keys
 from rugslam.types import NS_PER_S
 
 
@@ -46,7 +48,6 @@ class Keyframe:
     stamp_ns: int
     T_map_lidar: np.ndarray  # (4, 4), updated after every optimisation
     points: np.ndarray  # (N, 3) float32, deskewed, lidar frame, registration resolution
-    map_points: np.ndarray  # (M, 3) float32, deskewed, lidar frame, export resolution
 
     @property
     def position(self) -> np.ndarray:
@@ -91,6 +92,17 @@ class Keyframes:
         tree = cKDTree(positions)
         found = tree.query_ball_point(np.asarray(position, dtype=np.float64), radius_m)
         return sorted(found, key=lambda i: float(np.linalg.norm(positions[i] - position)))
+
+    def newest_per_cell(self, indices: list[int], cell_m: float, per_cell: int) -> list[int]:
+        """The newest ``per_cell`` of ``indices`` in each cube of ``cell_m`` (m) of keyframe
+        positions, oldest first: keyframes bounded by the area they cover, not by how often
+        the robot came by (``cell_m`` 0: all of them)."""
+        ordered = sorted(indices)
+        if cell_m <= 0 or not ordered:
+            return ordered
+        keys = voxel_keys(np.array([self._items[i].position for i in ordered]), cell_m)
+        newest = first_per_voxel(keys[::-1], per_cell)[::-1]
+        return [i for i, keep in zip(ordered, newest.tolist(), strict=True) if keep]
 
     def submap(self, indices: list[int]) -> np.ndarray:
         """(N, 3) map-frame points of the given keyframes, stacked."""

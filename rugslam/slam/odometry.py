@@ -55,7 +55,7 @@ from rugslam.slam.registration import (
     Target,
 )
 from rugslam.slam.verification import CheckSettings, ImuAgreement, Outcome, Verifier
-from rugslam.slam.voxel_target import VoxelTarget
+from rugslam.slam.voxel_target import CloudCache, VoxelTarget
 from rugslam.types import NS_PER_S, Frame, ImuSamples, Sweep, Trajectory
 
 if TYPE_CHECKING:
@@ -115,7 +115,7 @@ class SweepEstimate:
     keyframe: bool
     solve: bool
     num_source: int
-    clouds: tuple[np.ndarray, np.ndarray] | None  # a keyframe's (registration, export) points
+    cloud: np.ndarray | None  # a keyframe's points at the registration resolution
     timing_ms: dict[str, float] = field(default_factory=dict)
     _points: np.ndarray | None = field(default=None, repr=False)
 
@@ -194,6 +194,8 @@ class Odometry:
         # keyframe); a voxel no keyframe of the last map_radius_m of travel touched is dropped.
         # GICP: the target is rebuilt from the local map at every keyframe (the older way).
         self._horizon = max(1, math.ceil(slam.map_radius_m / slam.keyframe_distance_m))
+        # the last horizon's keyframes' clouds with covariances: what a voxel-map rebuild re-inserts
+        self._clouds = CloudCache(self._horizon + 1)
         self._voxels = self._voxel_target() if self.settings.method == "vgicp" else None
         self._target: Target | VoxelTarget | None = None
         self._unbuilt = 0  # GICP: keyframes added to the local map since the target was built
@@ -276,14 +278,14 @@ class Odometry:
         t2 = _timer()
 
         keyframe = self._is_keyframe(sweep.stamp_ns, T, reg, len(source))
-        clouds = self._keyframe_clouds(xyz_reg, times_reg, motion, deskew) if keyframe else None
+        cloud = self._keyframe_cloud(xyz_reg, times_reg, motion, deskew) if keyframe else None
         solve = keyframe and len(self._keyframes) > 0  # the first keyframe is the prior's X(0)
         if solve:
             self._queue_state(T, v_pred, reg, imu_live=len(imu) > 0)
         t3 = _timer()
         return SweepEstimate(
             sweep, valid, times_all, motion, deskew, T, T_imu, v_pred, reg, outcome, keyframe, solve,
-            len(source), clouds,
+            len(source), cloud,
             {"deskew": t1 - t0, "registration": t2 - t1, "graph": t3 - t2, "map": 0.0},
         )  # fmt: skip
 
@@ -462,9 +464,8 @@ class Odometry:
 
     def _add_keyframe(self, e: SweepEstimate) -> tuple[np.ndarray, np.ndarray]:
         """The solved keyframe joins the keyframes; returns its optimised pose and velocity."""
-        points, map_points = e.clouds
         j = len(self._keyframes)
-        self._keyframes.append(Keyframe(j, e.sweep.stamp_ns, e.T_map_lidar, points, map_points))
+        self._keyframes.append(Keyframe(j, e.sweep.stamp_ns, e.T_map_lidar, e.cloud))
         if not e.solve:  # the first keyframe is the prior's state X(0)
             return e.T_map_lidar, e.velocity
         loop = self.loops.detect(self._keyframes, j)
@@ -483,17 +484,20 @@ class Odometry:
             self._rebuild_local_map()
         return T_opt, self._nav.velocity if self.use_imu else e.velocity
 
-    def _keyframe_clouds(
+    def _keyframe_cloud(
         self, xyz: np.ndarray, times: np.ndarray, motion: SweepMotion, deskew: bool
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """A keyframe's deskewed sweep at the local map's resolution (registration targets) and
-        at the export resolution (the raw map), both float32 in its lidar frame."""
+    ) -> np.ndarray:
+        """A keyframe's deskewed sweep at the local map's resolution (registration targets),
+        float32 in its lidar frame. It is drawn from the sweep thinned to the export resolution
+        first (one point per ``map_export_voxel_m`` voxel, then per registration voxel), as the
+        keyframes always were: which point stands for a voxel, and so every pose, stays as it
+        was; the export-resolution cloud itself is not kept (nothing read it, and over a long
+        run it was most of the keyframes' memory)."""
         keep = one_per_voxel(xyz, self.slam.map_export_voxel_m)
         xyz, times = xyz[keep], times[keep]
         if len(xyz) and deskew:
             xyz = motion.apply(xyz, times)
-        coarse = xyz[one_per_voxel(xyz, self.settings.voxel_m)]
-        return coarse.astype(np.float32), xyz.astype(np.float32)
+        return xyz[one_per_voxel(xyz, self.settings.voxel_m)].astype(np.float32)
 
     def _map_moved_m(self) -> float:
         """m, how far the optimisation moved the keyframes from where the local map has them."""
@@ -509,7 +513,7 @@ class Odometry:
         kf = self._keyframes.last
         self._mapped_at[kf.index] = kf.position.copy()
         if self._voxels is not None:
-            self._voxels.insert(self._map_cloud(kf), kf.T_map_lidar)
+            self._voxels.insert(self._map_cloud(kf), kf.T_map_lidar, key=kf.index)
             self._target = self._voxels if len(self._voxels) >= MIN_POINTS else None
             return
         self._local.add(kf.points_in_map(), kf.position)
@@ -535,19 +539,26 @@ class Odometry:
         position = self._keyframes.last.position
         newest = self._keyframes.last.index  # _update_map adds it next
         near = [i for i in sorted(self._keyframes.within(position, self.slam.map_radius_m)) if i != newest]
+        if self._voxels is None:
+            # GICP, slam.map_rebuild_cell_m > 0: a place driven through again and again is not
+            # rebuilt from every pass, only from the newest few keyframes of each cell (its
+            # latest views), so the rebuild costs what the area around the robot holds, not the
+            # run's length (a single pass rarely puts more than that in a cell: the same map)
+            s = self.slam
+            near = self._keyframes.newest_per_cell(near, s.map_rebuild_cell_m, s.map_rebuild_per_cell)
         self._mapped_at = {i: self._keyframes[i].position.copy() for i in near}
         if self._voxels is not None:  # the last horizon's keyframes near the robot, oldest first
             self._voxels = self._voxel_target()
             for i in near[-self._horizon :]:
                 kf = self._keyframes[i]
-                self._voxels.insert(self._map_cloud(kf), kf.T_map_lidar, refresh=False)
+                self._voxels.insert(self._map_cloud(kf), kf.T_map_lidar, refresh=False, key=kf.index)
             return  # _update_map inserts the newest keyframe and refreshes the tree
         self._local = LocalMap(self.slam.map_voxel_m, self.slam.map_points_per_voxel, self.slam.map_radius_m)
         self._local.add(self._keyframes.submap(near), position)  # oldest first: they win full voxels
         self._moved = True
 
     def _voxel_target(self) -> VoxelTarget:
-        return VoxelTarget(self.settings, self._horizon, self.slam.vgicp_context_keyframes)
+        return VoxelTarget(self.settings, self._horizon, self.slam.vgicp_context_keyframes, self._clouds)
 
     def _is_keyframe(self, stamp_ns: int, T: np.ndarray, reg: Registration | None, num_source: int) -> bool:
         if not self._keyframes:
@@ -589,6 +600,12 @@ class Odometry:
             np.array([k.stamp_ns for k in self._keyframes], np.int64),
             np.array([k.T_map_lidar for k in self._keyframes]).reshape(-1, 4, 4),
         )
+
+    @property
+    def local_map_size(self) -> int:
+        """What the registration target is built from: the local map's points (GICP) or the
+        voxel map's voxels (VGICP); bounded by the area within ``slam.map_radius_m``."""
+        return len(self._voxels) if self._voxels is not None else len(self._local)
 
     @property
     def keyframe_list(self) -> Keyframes:
