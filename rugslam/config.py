@@ -352,7 +352,7 @@ class ClassTrackingConfig(Section):
     The paper's rule is ``lidar_birth_min_score: null``, ``image_birth_min_score: null``,
     ``report_without_image: true``, ``report_min_score: null``, ``min_hits: 3``,
     ``max_coast: 5``, ``matching: paper``, ``new_track_max_speed_mps: null``,
-    ``image_box_min_own_iou: null``, ``image_link: false`` (with
+    ``image_box_min_own_iou: null``, ``image_link: false``, ``report_occluded_frames: 0`` (with
     ``TrackingConfig.image_box_assignment: paper``); the generic entry
     keeps it, the KITTI ``car`` / ``pedestrian`` entries depart from it where leave-one-sequence-out
     cross-validation measured better (``tools/bench_tracking.py --cv``, change by change ``--ablation``).
@@ -427,6 +427,14 @@ class ClassTrackingConfig(Section):
         description="a track the 3D pass left unmeasured and a lidar detection it left free that match "
         "the same image box are paired: the detection measures the track (not the paper's: false)",
     )
+    report_occluded_frames: int = Field(
+        0,
+        ge=0,
+        description="with report_without_image false, a confirmed track that lost its image box while its "
+        "projected 3D box overlaps another reported track's image box (a crowd: the detector missed or "
+        "merged the one behind) is still reported, with its projected box, for up to this many camera "
+        "frames after its last image box; 0 = image-supported frames only, the paper's (frames)",
+    )
     ab3dmot_threshold: float = Field(-0.2, description="AB3DMOT minimum affinity (IoU or GIoU) of a match")
     ab3dmot_min_hits: int = Field(3, ge=1, description="AB3DMOT min_hits (count)")
     ab3dmot_max_age: int = Field(2, ge=1, description="AB3DMOT max_age (frames)")
@@ -444,7 +452,11 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
     # operation, where any detection starts a track and no fold chose, keeps 2 hits (and the
     # pedestrian 1.0 m gate: at 1.5 m its MOTA fell 18.53 -> 9.68, tools/bench_tracking.py). The AB3DMOT
     # values are the ones its paper publishes for KITTI with PointRCNN. person / trolley: chosen on
-    # sim03..sim07 (tools/bench_tracking_sim.py).
+    # sim03..sim07 (tools/bench_tracking_sim.py). Two crowd rules are not chosen per fold:
+    # report_occluded_frames 2 for car and pedestrian (reasoned: a crowd's missed box lasts a frame
+    # or two) and pedestrian image_box_min_own_iou 0.3 (the car folds' choice, all 10). For
+    # pedestrians both change nothing outside sequence 0017 (the only crowd), so the fold that
+    # leaves 0017 out has no evidence either way (see tools/bench_tracking.py, CV_GRID).
     return {
         "default": ClassTrackingConfig(),
         "car": ClassTrackingConfig(
@@ -458,6 +470,7 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
             min_hits_without_camera=2,
             image_box_min_own_iou=0.3,
             image_link=True,
+            report_occluded_frames=2,
         ),
         "pedestrian": ClassTrackingConfig(
             gate_3d_b_m=1.5,
@@ -468,6 +481,7 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
             report_without_image=False,
             report_min_score=1.0,
             image_box_min_own_iou=0.3,
+            report_occluded_frames=2,
             ab3dmot_threshold=-0.4,
             ab3dmot_min_hits=1,
             ab3dmot_max_age=4,

@@ -135,3 +135,33 @@ def test_image_link_keeps_the_id_when_the_lidar_depth_jumps_past_the_gate():
     assert ids[True][:2] == ([1], 1) and ids[True][2] > 22.0
     # not linked: a duplicate is born on the detection, track 1 coasts on at 20 m
     assert ids[False][1] == 2 and ids[False][2] == pytest.approx(20.0, abs=0.5)
+
+
+def test_a_track_occluded_in_a_crowd_is_reported_through_its_missed_image_boxes():
+    """Car B drives 10 m behind car A, half hidden; from frame 3 on the image detector misses B.
+
+    With ``report_occluded_frames`` 2, B is still reported, with its projected 3D box, in the two
+    camera frames after its last image box (its projection overlaps A's box), then no more; with 0
+    (the paper's image-supported frames) it drops at once. Car C, alone, is never bridged.
+    """
+    a = CAR
+    b = np.array([30.0, 1.0, 0.0, 0.0, 4.0, 2.0, 1.5])
+    c = np.array([25.0, -8.0, 0.0, 0.0, 4.0, 2.0, 1.5])
+    box = {name: projected_box2d(x[None], _pinhole, 1242, 375)[0] for name, x in zip("abc", (a, b, c))}
+    seen = {}
+    for frames in (0, 2):
+        cfg = _cfg(min_hits=1, lidar_birth_min_score=4.0, report_without_image=False,
+                   report_occluded_frames=frames)  # fmt: skip
+        tracker = FusionTracker(cfg, _pinhole, NAMES)
+        lidar = np.vstack([a, b, c])
+        for k in range(3):
+            tracker.step(_frame(k, lidar, np.vstack([box["a"], box["b"], box["c"]])))
+        reported = []
+        for k in range(3, 7):
+            rep = tracker.step(_frame(k, lidar, box["a"][None]))  # only A's box is detected
+            reported.append(sorted(rep.ids.tolist()))
+            if 2 in rep.ids:  # B's reported image box is its projected 3D box
+                assert np.allclose(rep.box2d[rep.ids == 2][0], box["b"], atol=1.0)
+        seen[frames] = reported
+    assert seen[0] == [[1]] * 4
+    assert seen[2] == [[1, 2], [1, 2], [1], [1]]

@@ -90,22 +90,28 @@ CV_GRID = {
         "matching": ["paper", "max_weight"],
         "report_without_image": [True, False],
         "min_hits": [1, 2],
-        "image_box_min_own_iou": [None, 0.3],
         "image_link": [False, True],
     },
 }
-#: --switches: the former defaults, compared with the current ones.
-SWITCHES_FORMER = {
-    "Car": {"image_box_min_own_iou": None, "image_link": False, "new_track_max_speed_mps": 30.0},
-    "Pedestrian": {"gate_3d_b_m": 1.0, "min_hits": 1},
+# Not in the pedestrian grid: image_box_min_own_iou (0.3, as car's folds chose) and
+# report_occluded_frames (2, reasoned). On the ten sequences both change a pedestrian result only
+# in 0017, the one crowd (checked: every other sequence's counts are identical with and without
+# them: --cv prints it), so the fold that holds 0017 out sees an exact tie and its choice would be
+# the grid's order.
+CV_FIXED = {
+    "Car": {"report_occluded_frames": 0},
+    "Pedestrian": {"image_box_min_own_iou": None, "report_occluded_frames": 0},
 }
+#: --switches: the former defaults, compared with the current ones.
+SWITCHES_FORMER = {"Car": {"report_occluded_frames": 0}, "Pedestrian": {"report_occluded_frames": 0}}
 #: Gaps (frames) the offline output may fill, chosen by --cv after the online settings.
 CV_OFFLINE_GAP = [0, 1, 2, 3, 5, 8]
 CV_ASSIGNMENT = ["iou"]
 #: The paper's rule, as the fusion tracker's options spell it.
 PAPER = {"report_without_image": True, "image_birth_min_score": None, "lidar_birth_min_score": None,
          "report_min_score": None, "min_hits": 3, "max_coast": 5, "matching": "paper",
-         "new_track_max_speed_mps": None, "image_box_min_own_iou": None, "image_link": False}  # fmt: skip
+         "new_track_max_speed_mps": None, "image_box_min_own_iou": None, "image_link": False,
+         "report_occluded_frames": 0}  # fmt: skip
 
 
 class Runner:
@@ -207,6 +213,7 @@ def ablation(runner: Runner) -> str:
         ("output threshold on the mean lidar score", "report_min_score"),
         ("image boxes kept from tracks whose 3D box does not cover them", "image_box_min_own_iou"),
         ("tracks and detections linked through one image box", "image_link"),
+        ("occluded tracks reported through missed image boxes (frames)", "report_occluded_frames"),
     ]
     cfg = paper
     for label, field in changes:
@@ -264,11 +271,20 @@ def cross_validate(runner: Runner, base: TrackingConfig, types: tuple[str, ...] 
             f"  {t} held-out TrackEval 2D: MOTA {100 * c.mota:.2f}, HOTA {h.hota:.3f}, IDSW {c.idsw}"
         )
         lines += _cv_offline(runner, base, t, names, chosen)
+        lines.append(_fixed_rules(runner, base, t))
         everything = {k: total(v) for k, v in per.items()}
         top = sorted(everything, key=lambda k: -(everything[k][0].mota + everything[k][1].hota))[:5]
         for k in top:
             lines.append(f"    all ten, {dict(zip(names, k, strict=True))}: {cells(*everything[k])}")
     return "\n".join(lines)
+
+
+def _fixed_rules(runner: Runner, base: TrackingConfig, t: str) -> str:
+    """The sequences whose counts the rules kept out of the grid (CV_FIXED) change, on the defaults."""
+    on = runner.all(base, t)
+    off = runner.all(with_entry(base, t, **CV_FIXED[t]), t)
+    changed = [s for s in runner.seqs if cells(*on[s]) != cells(*off[s])]
+    return f"  {t} rules fixed outside the grid {CV_FIXED[t]} change the counts of: {changed or 'none'}"
 
 
 def _cv_offline(runner: Runner, base: TrackingConfig, t: str, names: list[str], chosen: list) -> list[str]:

@@ -70,6 +70,8 @@ tracking:
       image_box_min_own_iou: null
       # a track the 3D pass left unmeasured and a lidar detection it left free that match the same image box are paired: the detection measures the track (not the paper's: false)
       image_link: false
+      # with report_without_image false, a confirmed track that lost its image box while its projected 3D box overlaps another reported track's image box (a crowd: the detector missed or merged the one behind) is still reported, with its projected box, for up to this many camera frames after its last image box; 0 = image-supported frames only, the paper's (frames)
+      report_occluded_frames: 0
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.2
       # AB3DMOT min_hits (count)
@@ -113,6 +115,8 @@ tracking:
       image_box_min_own_iou: 0.3
       # a track the 3D pass left unmeasured and a lidar detection it left free that match the same image box are paired: the detection measures the track (not the paper's: false)
       image_link: true
+      # with report_without_image false, a confirmed track that lost its image box while its projected 3D box overlaps another reported track's image box (a crowd: the detector missed or merged the one behind) is still reported, with its projected box, for up to this many camera frames after its last image box; 0 = image-supported frames only, the paper's (frames)
+      report_occluded_frames: 2
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.2
       # AB3DMOT min_hits (count)
@@ -156,6 +160,8 @@ tracking:
       image_box_min_own_iou: 0.3
       # a track the 3D pass left unmeasured and a lidar detection it left free that match the same image box are paired: the detection measures the track (not the paper's: false)
       image_link: false
+      # with report_without_image false, a confirmed track that lost its image box while its projected 3D box overlaps another reported track's image box (a crowd: the detector missed or merged the one behind) is still reported, with its projected box, for up to this many camera frames after its last image box; 0 = image-supported frames only, the paper's (frames)
+      report_occluded_frames: 2
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.4
       # AB3DMOT min_hits (count)
@@ -199,6 +205,8 @@ tracking:
       image_box_min_own_iou: null
       # a track the 3D pass left unmeasured and a lidar detection it left free that match the same image box are paired: the detection measures the track (not the paper's: false)
       image_link: false
+      # with report_without_image false, a confirmed track that lost its image box while its projected 3D box overlaps another reported track's image box (a crowd: the detector missed or merged the one behind) is still reported, with its projected box, for up to this many camera frames after its last image box; 0 = image-supported frames only, the paper's (frames)
+      report_occluded_frames: 0
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.6
       # AB3DMOT min_hits (count)
@@ -242,6 +250,8 @@ tracking:
       image_box_min_own_iou: null
       # a track the 3D pass left unmeasured and a lidar detection it left free that match the same image box are paired: the detection measures the track (not the paper's: false)
       image_link: false
+      # with report_without_image false, a confirmed track that lost its image box while its projected 3D box overlaps another reported track's image box (a crowd: the detector missed or merged the one behind) is still reported, with its projected box, for up to this many camera frames after its last image box; 0 = image-supported frames only, the paper's (frames)
+      report_occluded_frames: 0
       # AB3DMOT minimum affinity (IoU or GIoU) of a match
       ab3dmot_threshold: -0.6
       # AB3DMOT min_hits (count)

@@ -45,7 +45,10 @@ Choices where the paper is silent (documented, configurable where it matters):
   object's own track is born is an identity switch); ``image_link`` lets a lidar detection that
   no track's 3D gate took measure the unmeasured track whose p_pre matched the same image box
   as its p_L (the three associations linked through the image: otherwise a depth jump beyond
-  the 3D gate starts a duplicate track, which then takes the box);
+  the 3D gate starts a duplicate track, which then takes the box); ``report_occluded_frames``
+  keeps reporting (with its projected box) a confirmed track that lost its image box while it
+  overlaps another reported track's box, for a few frames: in a crowd the detector misses or
+  merges the one behind, and a track that vanishes lets the object's id pass to its neighbour;
 - the class of an instance is the majority vote of the detections that measured it;
 - parameters are per class (``TrackingConfig.classes``): an instance's gates, ``min_hits`` and
   ``max_coast`` are those of its voted class, a detection's birth rule and the b of its
@@ -93,6 +96,7 @@ PARAMS = (
     "matching",
     "image_box_min_own_iou",
     "image_link",
+    "report_occluded_frames",
 )
 _COL = {name: k for k, name in enumerate(PARAMS)}
 #: IoU an image-only track's predicted box needs with an image detection to match it (unitless).
@@ -101,6 +105,12 @@ IMAGE_TRACK_MIN_IOU = 0.3
 IMAGE_BOX_MIN_IOU = 0.1
 #: Affinity added to the pair the centre-distance associations made, so IoU overrides it only clearly.
 IMAGE_BOX_KEEP_BONUS = 0.2
+#: IoU of a track's projected 3D box with another reported track's image box that makes it occluded.
+OCCLUDER_MIN_IOU = 0.05
+
+
+#: frames_without_box of a track that never had an image box.
+NEVER = np.iinfo(np.int64).max // 2
 
 
 def _iou_or_zero(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -163,6 +173,7 @@ class FusionTracker:
         self.shape = np.zeros((0, 4))  # yaw, l, w, h of the last measuring box
         self.image_class = image_class
         self.last_box2d = np.zeros((0, 4))  # px, each instance's last reported image box (NaN: none yet)
+        self.frames_without_box = np.zeros(0, np.int64)  # camera frames since that box (huge: none yet)
         self.img = ImageTracks()
         self.frame_index = 0
         self.last_stamp_ns: int | None = None
@@ -310,6 +321,7 @@ class FusionTracker:
         self.kf.add(P_L[idx])
         self.shape = np.vstack([self.shape, boxes[idx, 3:7]])
         self.last_box2d = np.vstack([self.last_box2d, np.full((len(idx), 4), np.nan)])
+        self.frames_without_box = np.concatenate([self.frames_without_box, np.full(len(idx), NEVER)])
         self.life.add(
             det.classes[idx], det.scores[idx], det_par[idx, _COL["min_hits"]], det_par[idx, _COL["max_coast"]]
         )
@@ -481,6 +493,7 @@ class FusionTracker:
         self.life.keep(mask)
         self.shape = self.shape[mask]
         self.last_box2d = self.last_box2d[mask]
+        self.frames_without_box = self.frames_without_box[mask]
 
     def _boxes_by_iou(self, box2d: np.ndarray, show: np.ndarray, project: Projector) -> np.ndarray:
         """The image boxes the associations gave the instances, re-assigned to the reported ones by IoU.
@@ -520,6 +533,32 @@ class FusionTracker:
         out[idx[rows]] = pool[cols]
         return out
 
+    def _occluded(
+        self,
+        candidate: np.ndarray,
+        boxed: np.ndarray,
+        box2d: np.ndarray,
+        par: np.ndarray,
+        project: Projector,
+    ) -> np.ndarray:
+        """Candidates (confirmed, without an image box this frame) reported through an occlusion.
+
+        A track qualifies while it has been without its image box for at most its class's
+        ``report_occluded_frames`` camera frames and its projected 3D box overlaps the image box
+        of a ``boxed`` (reported, image-supported) track by ``OCCLUDER_MIN_IOU``: the one behind
+        in a crowd, whose box the detector missed or merged. Alone, a track without a box is
+        still left out (a false lidar track has no image support to lose).
+        """
+        out = np.zeros(len(candidate), bool)
+        limit = par[:, _COL["report_occluded_frames"]]
+        cand = np.flatnonzero(candidate & self.life.confirmed & (self.frames_without_box <= limit))
+        if len(cand) == 0 or not boxed.any():
+            return out
+        boxes = np.column_stack([self.kf.x[cand, :3], self.shape[cand]])
+        own = projected_box2d(boxes, project, self.cfg.image_width_px, self.cfg.image_height_px)
+        out[cand] = _iou_or_zero(own, box2d[boxed]).max(axis=1) >= OCCLUDER_MIN_IOU
+        return out
+
     def _report(
         self,
         stamp_ns: int,
@@ -538,7 +577,10 @@ class FusionTracker:
         if use_image and len(self.life):  # a camera frame: per class, image-supported tracks only?
             with_image = ~np.isnan(box2d).any(axis=1)
             self.last_box2d[with_image] = box2d[with_image]
-            show &= with_image | (self.params(self.life.classes())[:, _COL["report_without_image"]] > 0)
+            self.frames_without_box = np.where(with_image, 0, self.frames_without_box + 1)
+            par = self.params(self.life.classes())
+            occluded = self._occluded(show & ~with_image, show & with_image, box2d, par, project)
+            show &= with_image | occluded | (par[:, _COL["report_without_image"]] > 0)
         boxes = np.column_stack([self.kf.x[show, :3], self.shape[show]])
         b2 = box2d[show]
         if project is not None:
