@@ -452,11 +452,11 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
     # operation, where any detection starts a track and no fold chose, keeps 2 hits (and the
     # pedestrian 1.0 m gate: at 1.5 m its MOTA fell 18.53 -> 9.68, tools/bench_tracking.py). The AB3DMOT
     # values are the ones its paper publishes for KITTI with PointRCNN. person / trolley: chosen on
-    # sim03..sim07 (tools/bench_tracking_sim.py). Two crowd rules are not chosen per fold:
-    # report_occluded_frames 2 for car and pedestrian (reasoned: a crowd's missed box lasts a frame
-    # or two) and pedestrian image_box_min_own_iou 0.3 (the car folds' choice, all 10). For
-    # pedestrians both change nothing outside sequence 0017 (the only crowd), so the fold that
-    # leaves 0017 out has no evidence either way (see tools/bench_tracking.py, CV_GRID).
+    # sim03..sim07 (tools/bench_tracking_sim.py). report_occluded_frames: car 2, all 10 folds; for
+    # pedestrians it and image_box_min_own_iou are fixed outside the grid (2, reasoned: a crowd's
+    # missed box lasts a frame or two; 0.3, the car folds' choice): they change nothing outside
+    # sequence 0017 (the only crowd), so the fold that leaves 0017 out has no evidence either way
+    # (see tools/bench_tracking.py, CV_FIXED).
     return {
         "default": ClassTrackingConfig(),
         "car": ClassTrackingConfig(

@@ -20,9 +20,11 @@ fold, so a choice that depends on which sequence is held out shows. The defaults
 points the folds chose. Current grid: car image boxes only for tracks whose own projected 3D
 box covers them (``image_box_min_own_iou`` 0.3), tracks and detections linked through one image
 box (``image_link``) and no second 3D pass for once-measured tracks (all 10 folds), 10 coasting
-frames (9 of 10); pedestrian the 3D gate 1.5 m (8 of 10; 1.0 m before), 2 hits,
-``image_box_min_own_iou`` 0.3 and image-supported frames only (9 of 10), the paper's matching and
-no ``image_link`` (all 10). Then, per fold, the offline output's gap (CV_OFFLINE_GAP) on that
+frames (9 of 10), occluded tracks reported through 2 missed image boxes
+(``report_occluded_frames``, all 10); pedestrian the 3D gate 1.5 m (8 of 10), 2 hits (9 of 10),
+image-supported frames only, the paper's matching and no ``image_link`` (all 10), with
+``image_box_min_own_iou`` 0.3 and ``report_occluded_frames`` 2 fixed outside the grid (CV_FIXED:
+they change only sequence 0017's counts, so 0017's own fold cannot choose them). Then, per fold, the offline output's gap (CV_OFFLINE_GAP) on that
 fold's choice: car 5 frames (8 of 10), pedestrian mostly 5. Earlier grids chose car max-weight
 matching and 1 hit (all 10), pedestrian 10 coasting frames and mean lidar score at least 1
 (all 10), IoU image boxes (now the only CV_ASSIGNMENT), car image-supported frames only and
@@ -84,6 +86,7 @@ CV_GRID = {
         "new_track_max_speed_mps": [None, 30.0],
         "image_box_min_own_iou": [None, 0.3],
         "image_link": [False, True],
+        "report_occluded_frames": [0, 2],
     },
     "Pedestrian": {
         "gate_3d_b_m": [1.0, 1.5, 2.0],
@@ -93,15 +96,12 @@ CV_GRID = {
         "image_link": [False, True],
     },
 }
-# Not in the pedestrian grid: image_box_min_own_iou (0.3, as car's folds chose) and
+# CV_FIXED, not in the pedestrian grid: image_box_min_own_iou (0.3, as car's folds chose) and
 # report_occluded_frames (2, reasoned). On the ten sequences both change a pedestrian result only
 # in 0017, the one crowd (checked: every other sequence's counts are identical with and without
 # them: --cv prints it), so the fold that holds 0017 out sees an exact tie and its choice would be
 # the grid's order.
-CV_FIXED = {
-    "Car": {"report_occluded_frames": 0},
-    "Pedestrian": {"image_box_min_own_iou": None, "report_occluded_frames": 0},
-}
+CV_FIXED = {"Car": {}, "Pedestrian": {"image_box_min_own_iou": None, "report_occluded_frames": 0}}
 #: --switches: the former defaults, compared with the current ones.
 SWITCHES_FORMER = {"Car": {"report_occluded_frames": 0}, "Pedestrian": {"report_occluded_frames": 0}}
 #: Gaps (frames) the offline output may fill, chosen by --cv after the online settings.
@@ -281,6 +281,8 @@ def cross_validate(runner: Runner, base: TrackingConfig, types: tuple[str, ...] 
 
 def _fixed_rules(runner: Runner, base: TrackingConfig, t: str) -> str:
     """The sequences whose counts the rules kept out of the grid (CV_FIXED) change, on the defaults."""
+    if not CV_FIXED[t]:
+        return f"  {t}: no rule fixed outside the grid"
     on = runner.all(base, t)
     off = runner.all(with_entry(base, t, **CV_FIXED[t]), t)
     changed = [s for s in runner.seqs if cells(*on[s]) != cells(*off[s])]
