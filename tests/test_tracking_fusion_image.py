@@ -147,7 +147,7 @@ def test_a_track_occluded_in_a_crowd_is_reported_through_its_missed_image_boxes(
     a = CAR
     b = np.array([30.0, 1.0, 0.0, 0.0, 4.0, 2.0, 1.5])
     c = np.array([25.0, -8.0, 0.0, 0.0, 4.0, 2.0, 1.5])
-    box = {name: projected_box2d(x[None], _pinhole, 1242, 375)[0] for name, x in zip("abc", (a, b, c))}
+    box = {k: projected_box2d(x[None], _pinhole, 1242, 375)[0] for k, x in zip("abc", (a, b, c), strict=True)}
     seen = {}
     for frames in (0, 2):
         cfg = _cfg(min_hits=1, lidar_birth_min_score=4.0, report_without_image=False,
