@@ -24,8 +24,9 @@ frames (9 of 10), occluded tracks reported through 2 missed image boxes
 (``report_occluded_frames``, all 10); pedestrian the 3D gate 1.5 m (8 of 10), 2 hits (9 of 10),
 image-supported frames only, the paper's matching and no ``image_link`` (all 10), with
 ``image_box_min_own_iou`` 0.3 and ``report_occluded_frames`` 2 fixed outside the grid (CV_FIXED:
-they change only sequence 0017's counts, so 0017's own fold cannot choose them). Then, per fold, the offline output's gap (CV_OFFLINE_GAP) on that
-fold's choice: car 5 frames (8 of 10), pedestrian mostly 5. Earlier grids chose car max-weight
+they change only sequence 0017's counts, so 0017's own fold cannot choose them). Then, per
+fold, the offline output's gap (CV_OFFLINE_GAP) on that fold's choice: car 5 frames (8 of 10),
+pedestrian mostly 3. Earlier grids chose car max-weight
 matching and 1 hit (all 10), pedestrian 10 coasting frames and mean lidar score at least 1
 (all 10), IoU image boxes (now the only CV_ASSIGNMENT), car image-supported frames only and
 image-only tracks from any RRC score; pedestrian image-only tracks changed nothing the folds
