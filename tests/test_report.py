@@ -4,6 +4,7 @@ atomically, with the scores when the recording is given; the figures' rasters ar
 from __future__ import annotations
 
 import base64
+import csv
 import re
 import shutil
 
@@ -86,6 +87,13 @@ def test_timing_columns_are_the_stages(run_copy):
     timing = read_timing(out / "timing.csv")
     assert "registration" in timing.stages and "clean" in timing.stages and "total" not in timing.stages
     assert timing.ms.shape == (40, len(timing.stages)) and (timing.ms >= 0).all()
+    # the mapper's own thread: not a stage, its mean CPU ms said beside them
+    assert "mapper" not in timing.stages and "mapper_cpu" not in timing.stages
+    with (out / "timing.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert timing.mapper_cpu_ms == pytest.approx(np.mean([float(r["mapper_cpu_ms"]) for r in rows]))
+    assert timing.mapper_cpu_ms > 0
+    assert f"{timing.mapper_cpu_ms:.1f} CPU ms a sweep" in write_report(out).read_text()
 
 
 def test_report_of_a_folder_that_is_no_run_is_one_line(tmp_path):

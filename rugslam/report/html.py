@@ -33,6 +33,7 @@ class Timing:
 
     stages: list[str]
     ms: np.ndarray  # (sweeps, stages)
+    mapper_cpu_ms: float | None = None  # mean CPU ms a sweep of the mapper's own thread (None: no column)
 
 
 def read_timing(path: Path) -> Timing:
@@ -49,9 +50,13 @@ def read_timing(path: Path) -> Timing:
     cols = [i for i, name in enumerate(rows[0]) if name.endswith("_ms") and name not in beside]
     try:
         ms = np.array([[float(r[i]) for i in cols] for r in rows[1:]], float).reshape(-1, len(cols))
+        mapper = rows[0].index("mapper_cpu_ms") if "mapper_cpu_ms" in rows[0] else None
+        mapper_cpu = (
+            None if mapper is None or len(rows) < 2 else float(np.mean([float(r[mapper]) for r in rows[1:]]))
+        )
     except (ValueError, IndexError) as exc:
         raise ResultsError(f"{path}: malformed row ({exc})") from None
-    return Timing([rows[0][i][: -len("_ms")] for i in cols], ms)
+    return Timing([rows[0][i][: -len("_ms")] for i in cols], ms, mapper_cpu)
 
 
 # ---------------------------------------------------------------------------------------
@@ -241,10 +246,16 @@ def render_report(out_dir: str | Path, scores=None) -> str:
             "",
         )
     period = f" ({1e3 / rate:.0f} ms at {rate:.1f} Hz)" if rate else ""
+    beside = (
+        f" The clean map's mapper (removal and map update) runs in a thread of its own beside these "
+        f"stages: {timing.mapper_cpu_ms:.1f} CPU ms a sweep on average (<code>mapper_cpu_ms</code>)."
+        if timing.mapper_cpu_ms is not None
+        else ""
+    )
     parts += _section(
         "Time per stage",
         f"Milliseconds per sweep and stage (<code>timing.csv</code>), against the sensor's period{period}: "
-        "below the dashed line is real time (times as the machine that ran it measured them).",
+        "below the dashed line is real time (times as the machine that ran it measured them)." + beside,
         _img(figures.timing_figure(timing.stages, timing.ms, rate), "time per stage"),
     )
     if scores is not None:
