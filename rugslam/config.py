@@ -467,10 +467,10 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
     # pedestrian 1.0 m gate: at 1.5 m its MOTA fell 18.53 -> 9.68, tools/bench_tracking.py). The AB3DMOT
     # values are the ones its paper publishes for KITTI with PointRCNN. person / trolley: chosen on
     # sim03..sim07 (tools/bench_tracking_sim.py). report_occluded_frames: car 2, all 10 folds; for
-    # pedestrians it and image_box_min_own_iou are fixed outside the grid (2, reasoned: a crowd's
-    # missed box lasts a frame or two; 0.3, the car folds' choice): they change nothing outside
-    # sequence 0017 (the only crowd), so the fold that leaves 0017 out has no evidence either way
-    # (see tools/bench_tracking.py, CV_FIXED).
+    # pedestrians it and image_box_min_own_iou are fixed outside the grid at the car folds' values
+    # (2 and 0.3, all 10 car folds): they change nothing outside sequence 0017 (the only crowd), so
+    # the pedestrian fold that leaves 0017 out has no evidence either way (tools/bench_tracking.py,
+    # CV_FIXED).
     return {
         "default": ClassTrackingConfig(),
         "car": ClassTrackingConfig(

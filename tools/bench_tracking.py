@@ -97,11 +97,11 @@ CV_GRID = {
         "image_link": [False, True],
     },
 }
-# CV_FIXED, not in the pedestrian grid: image_box_min_own_iou (0.3, as car's folds chose) and
-# report_occluded_frames (2, reasoned). On the ten sequences both change a pedestrian result only
-# in 0017, the one crowd (checked: every other sequence's counts are identical with and without
-# them: --cv prints it), so the fold that holds 0017 out sees an exact tie and its choice would be
-# the grid's order.
+# CV_FIXED, not in the pedestrian grid: image_box_min_own_iou (0.3) and report_occluded_frames (2),
+# the values all ten car folds choose (0017's included). On the ten sequences both change a
+# pedestrian result only in 0017, the one crowd (every other sequence's counts are identical with
+# and without them: --cv prints it), so the fold that holds 0017 out sees an exact tie and its
+# choice would be the grid's order.
 CV_FIXED = {"Car": {}, "Pedestrian": {"image_box_min_own_iou": None, "report_occluded_frames": 0}}
 #: --switches: the former defaults, compared with the current ones.
 SWITCHES_FORMER = {"Car": {"report_occluded_frames": 0}, "Pedestrian": {"report_occluded_frames": 0}}
