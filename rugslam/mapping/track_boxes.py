@@ -195,11 +195,9 @@ class TrackBoxes:
         """s, how far back and forward track ``h``'s box reaches (longer for a track that moved)."""
         s = self.s
         back, fwd = s.backward_horizon_s, s.forward_horizon_s
-        if s.mover_backward_horizon_s is None and s.mover_forward_horizon_s is None:
-            return back, fwd
-        if not self.moved(h):
-            return back, fwd
         mb, mf = s.mover_backward_horizon_s, s.mover_forward_horizon_s
+        if (mb is None and mf is None) or not self.moved(h):
+            return back, fwd
         return (back if mb is None else mb), (fwd if mf is None else mf)
 
     @staticmethod

@@ -50,7 +50,8 @@ def read_timing(path: Path) -> Timing:
     cols = [i for i, name in enumerate(rows[0]) if name.endswith("_ms") and name not in beside]
     try:
         ms = np.array([[float(r[i]) for i in cols] for r in rows[1:]], float).reshape(-1, len(cols))
-        mapper = rows[0].index("mapper_cpu_ms") if "mapper_cpu_ms" in rows[0] else None
+        name = f"{MAPPER_TIMES[-1]}_ms"  # the mapper thread's CPU time
+        mapper = rows[0].index(name) if name in rows[0] else None
         mapper_cpu = (
             None if mapper is None or len(rows) < 2 else float(np.mean([float(r[mapper]) for r in rows[1:]]))
         )

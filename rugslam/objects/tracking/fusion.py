@@ -107,8 +107,6 @@ IMAGE_BOX_MIN_IOU = 0.1
 IMAGE_BOX_KEEP_BONUS = 0.2
 #: IoU of a track's projected 3D box with another reported track's image box that makes it occluded.
 OCCLUDER_MIN_IOU = 0.05
-
-
 #: frames_without_box of a track that never had an image box.
 NEVER = np.iinfo(np.int64).max // 2
 
@@ -173,7 +171,7 @@ class FusionTracker:
         self.shape = np.zeros((0, 4))  # yaw, l, w, h of the last measuring box
         self.image_class = image_class
         self.last_box2d = np.zeros((0, 4))  # px, each instance's last reported image box (NaN: none yet)
-        self.frames_without_box = np.zeros(0, np.int64)  # camera frames since that box (huge: none yet)
+        self.frames_without_box = np.zeros(0, np.int64)  # camera frames since that box (NEVER: none yet)
         self.img = ImageTracks()
         self.frame_index = 0
         self.last_stamp_ns: int | None = None
