@@ -583,6 +583,15 @@ class TrackingConfig(Section):
     process_pos_var_m2ps: float = Field(0.1, gt=0, description="m^2 per s, position process noise")
     process_vel_var_m2ps3: float = Field(4.0, gt=0, description="(m/s)^2 per s, velocity process noise")
     meas_var_m2: float = Field(0.1, gt=0, description="m^2, variance of a lidar box centre")
+    second_pass_min_score: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="unitless (0..1), in rugslam map: person / trolley detections from this score up to "
+        "the detector's operating score also go to the tracker, as low-score detections that only "
+        "measure the tracks the first 3D pass left unmatched and never start one (ByteTrack's second "
+        "association); null = the operating score alone",
+    )
     report_coasting: bool = Field(
         False, description="track files list unsupported confirmed tracks too (bool; rugslam map always does)"
     )

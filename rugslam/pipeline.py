@@ -259,8 +259,8 @@ class Pipeline:
                 found = self.context.detect(result.points(), result.stamp_ns, result.T_map_lidar, low)
             else:
                 found = self.detector.detect(result.points(), result.stamp_ns, low)  # lidar frame
-            found, result.map_boxes = self._hand_over(found, result.T_map_lidar)
-            result.detections = FrameDetections.from_detections(result.stamp_ns, found, None)
+            found, low, result.map_boxes = self._hand_over(found, result.T_map_lidar)
+            result.detections = FrameDetections.from_detections(result.stamp_ns, found, None, low)
             if self.camera is not None:  # the image within io.max_image_offset_s, or a lidar-only frame
                 result.detections = self.camera.attach(result.detections, self.camera.detect(frame.image))
             t1 = time.perf_counter()
@@ -290,26 +290,33 @@ class Pipeline:
         return result
 
     def _lowest_score(self) -> float:
-        """The least person / trolley score detected: the operating one, or the map's if lower."""
-        op = self.detector.min_score
-        map_score = self.cfg.mapping.detection_min_score
-        return op if map_score is None else min(op, map_score)
+        """The least person / trolley score detected: the operating one, or the map's or the
+        tracker's second pass's where lower."""
+        scores = (self.cfg.mapping.detection_min_score, self.cfg.tracking.second_pass_min_score)
+        return min([self.detector.min_score, *(s for s in scores if s is not None)])
 
     def _hand_over(
         self, found: list[Detection], T_map_lidar: np.ndarray
-    ) -> tuple[list[Detection], np.ndarray | None]:
+    ) -> tuple[list[Detection], list[Detection], np.ndarray | None]:
         """Split one sweep's detections (lidar frame): the tracker's (person / trolley at or above
-        the detector's operating score, and every ``other``, as without a map score) and the
-        mapper's boxes in map (every detection at or above ``mapping.detection_min_score``;
-        None where that is off)."""
-        map_score = self.cfg.mapping.detection_min_score
-        if map_score is None:
-            return found, None
-        rows = [d.box.as_row() for d in found if d.box is not None and d.score >= map_score]
-        boxes = transform_boxes(np.array(rows, np.float64).reshape(-1, 7), T_map_lidar)
+        the detector's operating score, and every ``other``), its low-score ones (from
+        ``tracking.second_pass_min_score`` up to the operating score; none where that is off),
+        and the mapper's boxes in map (every detection at or above
+        ``mapping.detection_min_score``; None where that is off)."""
         op = self.detector.min_score
         tracked = [d for d in found if d.class_id == OTHER_CLASS_ID or d.score >= op]
-        return tracked, boxes
+        second = self.cfg.tracking.second_pass_min_score
+        low = (
+            []
+            if second is None
+            else [d for d in found if d.class_id != OTHER_CLASS_ID and second <= d.score < op]
+        )
+        map_score = self.cfg.mapping.detection_min_score
+        if map_score is None:
+            return tracked, low, None
+        rows = [d.box.as_row() for d in found if d.box is not None and d.score >= map_score]
+        boxes = transform_boxes(np.array(rows, np.float64).reshape(-1, 7), T_map_lidar)
+        return tracked, low, boxes
 
     def _movers(self, stamp_ns: int) -> np.ndarray | None:
         """(M, 7) boxes in map of the last sweep's tracks moving at least ``slam.mover_min_speed_mps``,

@@ -240,19 +240,29 @@ class FrameDetections:
     classes: np.ndarray  # (N,) int class ids
     image_boxes: np.ndarray | None = None  # (K, 4) u_min, v_min, u_max, v_max, px
     image_scores: np.ndarray | None = None  # (K,)
+    # (N,) bool: low-score lidar detections, which may only measure tracks the first pass left
+    # unmatched (a second pass) and start none; None = every detection is a first-pass one
+    low: np.ndarray | None = None
 
     @staticmethod
     def from_detections(
-        stamp_ns: int, lidar: Sequence[Detection], image: Sequence[Detection] | None
+        stamp_ns: int,
+        lidar: Sequence[Detection],
+        image: Sequence[Detection] | None,
+        low: Sequence[Detection] = (),
     ) -> FrameDetections:
-        """From Detection records (e.g. a simulated detector's): 3D ones from lidar, 2D from the image."""
+        """From Detection records (e.g. a simulated detector's): 3D ones from lidar, 2D from the image;
+        ``low`` are low-score lidar detections for the tracker's second pass (after ``lidar``)."""
         with_box = [d for d in lidar if d.box is not None]
+        low = [d for d in low if d.box is not None]
         frame = FrameDetections(
             stamp_ns,
-            box_rows([d.box for d in with_box]),
-            np.array([d.score for d in with_box], float),
-            np.array([d.class_id for d in with_box], np.int64),
+            box_rows([d.box for d in with_box + low]),
+            np.array([d.score for d in with_box + low], float),
+            np.array([d.class_id for d in with_box + low], np.int64),
         )
+        if low:
+            frame.low = np.arange(len(with_box) + len(low)) >= len(with_box)
         if image is not None:
             with_2d = [d for d in image if d.box2d is not None]
             frame.image_boxes = np.array([d.box2d for d in with_2d], float).reshape(-1, 4)

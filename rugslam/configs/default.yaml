@@ -268,6 +268,8 @@ tracking:
   process_vel_var_m2ps3: 4.0
   # m^2, variance of a lidar box centre
   meas_var_m2: 0.1
+  # unitless (0..1), in rugslam map: person / trolley detections from this score up to the detector's operating score also go to the tracker, as low-score detections that only measure the tracks the first 3D pass left unmatched and never start one (ByteTrack's second association); null = the operating score alone
+  second_pass_min_score: null
   # track files list unsupported confirmed tracks too (bool; rugslam map always does)
   report_coasting: false
   # image box reported for a fused track: the one the paper's centre-distance associations matched (paper), or those boxes re-assigned to the reported tracks by IoU with their projected 3D boxes (iou)

@@ -130,6 +130,31 @@ def _concat_reports(a: TrackReport, b: TrackReport) -> TrackReport:
     )
 
 
+def _second_pass(
+    rows: np.ndarray,
+    cols: np.ndarray,
+    dist: np.ndarray,
+    gate: np.ndarray,
+    weight: np.ndarray,
+    low: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """3D pairs plus the second pass (not the paper's; ByteTrack, Zhang et al. 2022): the tracks
+    the first pass left unmatched against the low-score detections, same distances (m) and gates.
+
+    A low score is often a true object the classifier doubts this sweep (partly hidden, split,
+    far); it keeps an existing track measured but is never trusted to start one.
+    """
+    if not low.any() or len(dist) == 0:
+        return rows, cols
+    ti = np.ones(len(dist), bool)
+    ti[rows] = False
+    ti, di = np.flatnonzero(ti), np.flatnonzero(low)
+    if len(ti) == 0:
+        return rows, cols
+    r2, c2 = gated_matching(dist[np.ix_(ti, di)], gate[ti], weight[ti])
+    return np.concatenate([rows, ti[r2]]), np.concatenate([cols, di[c2]])
+
+
 def semantic_names(class_id: int) -> str:
     """Lower-case SemanticClass name of an id, 'default' for ids outside it."""
     try:
@@ -234,14 +259,15 @@ class FusionTracker:
         trk_par = self.params(self.life.classes() if n_trk else np.zeros(0, np.int64))
         det_par = self.params(det.classes)
 
-        # pair P_pre - P_L (3D)
+        low = det.low if det.low is not None else np.zeros(n_det, bool)
+
+        # pair P_pre - P_L (3D); low-score detections wait for the second pass
         trk_weight = trk_par[:, _COL["matching"]] > 0  # per track: max-weight matching (else the paper's)
-        a_rows, a_cols = gated_matching(
-            np.linalg.norm(P_pre[:, None] - P_L[None], axis=-1),
-            adaptive_gate(speed, trk_par[:, _COL["gate_3d_a_s"]], trk_par[:, _COL["gate_3d_b_m"]]),
-            trk_weight,
-        )
-        a_rows, a_cols = self._young_pass(a_rows, a_cols, P_pre, P_L, trk_par, dt)
+        dist_3d = np.linalg.norm(P_pre[:, None] - P_L[None], axis=-1)
+        gate_3d = adaptive_gate(speed, trk_par[:, _COL["gate_3d_a_s"]], trk_par[:, _COL["gate_3d_b_m"]])
+        a_rows, a_cols = gated_matching(np.where(low[None, :], np.inf, dist_3d), gate_3d, trk_weight)
+        a_rows, a_cols = self._young_pass(a_rows, a_cols, P_pre, P_L[~low], trk_par, dt, np.flatnonzero(~low))
+        a_rows, a_cols = _second_pass(a_rows, a_cols, dist_3d, gate_3d, trk_weight, low)
         det_track = np.full(n_det, -1)
         det_track[a_cols] = a_rows
 
@@ -254,6 +280,7 @@ class FusionTracker:
             p_img = box_centres_2d(img_boxes)
             p_pre, pre_ok = self._image_points(np.column_stack([P_pre, self.shape]), project)
             p_L, l_ok = self._image_points(boxes, project)
+            l_ok &= ~low  # a low-score detection measures a track in 3D only
             lidar_in_image = l_ok
             # pair p_pre - p_img (px); instances behind the camera cannot match
             cost = np.where(pre_ok[:, None], pixel_distance(p_pre, p_img), np.inf)
@@ -315,7 +342,7 @@ class FusionTracker:
             born |= free & (det.scores >= det_par[:, _COL["lidar_birth_min_score"]])
         else:
             born = free
-        idx = np.flatnonzero(born)
+        idx = np.flatnonzero(born & ~low)
         self.kf.add(P_L[idx])
         self.shape = np.vstack([self.shape, boxes[idx, 3:7]])
         self.last_box2d = np.vstack([self.last_box2d, np.full((len(idx), 4), np.nan)])
@@ -374,6 +401,7 @@ class FusionTracker:
         P_L: np.ndarray,
         trk_par: np.ndarray,
         dt: float,
+        det_index: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Second 3D pass (not the paper's): tracks measured only at birth against the detections left.
 
@@ -382,19 +410,22 @@ class FusionTracker:
         outside the paper's gate and is born again every frame. Its class's
         ``new_track_max_speed_mps`` (unset: no pass) widens that track's 3D gate to
         ``gate_3d_b_m + speed * dt`` for the detections the first pass left, Hungarian on distance.
+        ``P_L`` are the first-pass detections, ``det_index`` their indices in the frame's.
         """
         v_new = trk_par[:, _COL["new_track_max_speed_mps"]]
         young = (self.life.score_count == 1) & np.isfinite(v_new) if len(trk_par) else np.zeros(0, bool)
         young[rows] = False
-        left = np.ones(len(P_L), bool)
+        left = np.zeros(int(det_index.max(initial=-1)) + 1, bool)
+        left[det_index] = True
         left[cols] = False
+        left = left[det_index]
         ti, di = np.flatnonzero(young), np.flatnonzero(left)
         if len(ti) == 0 or len(di) == 0:
             return rows, cols
         gate = (trk_par[ti, _COL["gate_3d_b_m"]] + v_new[ti] * dt)[:, None]
         weight = trk_par[ti, _COL["matching"]] > 0
         r2, c2 = gated_matching(np.linalg.norm(P_pre[ti, None] - P_L[None, di], axis=-1), gate, weight)
-        return np.concatenate([rows, ti[r2]]), np.concatenate([cols, di[c2]])
+        return np.concatenate([rows, ti[r2]]), np.concatenate([cols, det_index[di[c2]]])
 
     def _image_tracks(
         self,
