@@ -751,6 +751,11 @@ class DetectionConfig(Section):
     weights: str | None = Field(
         None, description="cluster classifier weights (.pt beside its .json); null = the shipped `classifier`"
     )
+    complete_height: bool = Field(
+        True,
+        description="a person / trolley box lower than its class's height grows to it: down from its "
+        "top (its lower part hidden), or up from its floor where its top is at the lidar's highest beam",
+    )
     min_score: float | None = Field(
         None,
         ge=0,

@@ -12,7 +12,7 @@ from rugslam.objects.detection.clusters import (
     cluster_points,
     voxel_components,
 )
-from rugslam.objects.detection.lidar import complete_boxes
+from rugslam.objects.detection.lidar import ceiling_tangent, complete_boxes, complete_heights
 
 
 def box_surface(centre, size, yaw, n=3000, seed=0, top_and_sides=True) -> np.ndarray:
@@ -88,6 +88,32 @@ def test_complete_boxes_grow_away_from_the_sensor():
     assert done[4] == pytest.approx(0.6) and done[5] == pytest.approx(0.35)
     assert done[0] == pytest.approx(10.0 + 0.15)  # the hidden 0.3 m lies behind the visible face
     assert done[1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_complete_heights_grow_down_from_the_top_unless_the_top_is_at_the_highest_beam():
+    # a person at 15 m whose legs a bush hides: 0.7 m of it seen, top at 0.75 m above the sensor
+    # (its ground 1 m below); another at 2 m whose head is above the highest beam (tan 0.27)
+    boxes = np.array(
+        [
+            [15.0, 0.0, 0.40, 0.0, 0.6, 0.35, 0.70],  # spans 0.05 .. 0.75
+            [2.0, 0.0, -0.2, 0.0, 0.6, 0.35, 1.56],  # spans -0.98 .. 0.58, the beam reaches 0.54
+            [8.0, 3.0, -0.1, 0.0, 0.6, 0.35, 1.9],  # taller than the prior: unchanged
+        ]
+    )
+    done = complete_heights(boxes, 1.75, ceiling_tan=0.27)
+    np.testing.assert_allclose(done[:, 6], [1.75, 1.75, 1.9])
+    np.testing.assert_allclose(done[0, 2] + done[0, 6] / 2, 0.75)  # top kept, floor down to -1.0
+    np.testing.assert_allclose(done[1, 2] - done[1, 6] / 2, -0.98)  # floor kept, top up
+    np.testing.assert_array_equal(done[2], boxes[2])
+    np.testing.assert_array_equal(done[:, :2], boxes[:, :2])
+    # without a known ceiling every short box grows down
+    assert complete_heights(boxes, 1.75, None)[1, 2] + 1.75 / 2 == pytest.approx(0.58)
+
+
+def test_ceiling_tangent_is_the_highest_elevation_beyond_2_m():
+    xyz = np.array([[10.0, 0.0, 2.0], [0.0, 5.0, 0.5], [1.0, 0.0, 3.0]])  # the last is within 2 m
+    assert ceiling_tangent(xyz) == pytest.approx(0.2)
+    assert ceiling_tangent(xyz[2:]) is None
 
 
 def test_point_sets_are_in_the_box_frame_and_thin_or_repeat_points():

@@ -538,6 +538,8 @@ detection:
   classifier: mlp
   # cluster classifier weights (.pt beside its .json); null = the shipped `classifier`
   weights: null
+  # a person / trolley box lower than its class's height grows to it: down from its top (its lower part hidden), or up from its floor where its top is at the lidar's highest beam
+  complete_height: true
   # unitless (0..1), least classifier probability of a reported detection; null = the weights' own (their JSON's min_score, chosen on a held-out training scenario; 0.5 if none)
   min_score: null
   # points an unknown moving cluster needs to be reported as 'other' (count)

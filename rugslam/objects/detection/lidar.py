@@ -37,6 +37,8 @@ CLASS_OF_ID = {
     OTHER_CLASS_ID: "other",
 }
 Ground = LocalGround | PatchworkGround
+#: m, a box top this close below the lidar's highest beam (at the box's range) is cut by it
+CEILING_MARGIN_M = 0.15
 _SEMANTIC = {"person": int(SemanticClass.PERSON), "trolley": int(SemanticClass.TROLLEY)}
 
 
@@ -83,6 +85,36 @@ def complete_boxes(boxes: np.ndarray, prior: np.ndarray) -> np.ndarray:
     return out
 
 
+def complete_heights(boxes: np.ndarray, height: float, ceiling_tan: float | None) -> np.ndarray:
+    """Grow boxes (C, 7) (lidar frame, sensor at the origin) lower than ``height`` m to it.
+
+    A lidar sees an object's top best: what it misses is the lower part, behind a bush, a bump
+    or the crest of a slope (and the ground surface under the object, bridged from its lowest
+    point, then lies too high). So a box grows down from its top, unless its top is at the
+    lidar's highest beam (``ceiling_tan``, tan of its elevation; None = unknown), where the top
+    is what is cut: then it grows up from its floor.
+    """
+    out = boxes.copy()
+    grow = np.maximum(height - out[:, 6], 0.0)
+    top = out[:, 2] + out[:, 6] / 2
+    at_ceiling = (
+        np.zeros(len(out), bool)
+        if ceiling_tan is None
+        else top >= np.hypot(out[:, 0], out[:, 1]) * ceiling_tan - CEILING_MARGIN_M
+    )
+    out[:, 2] += np.where(at_ceiling, grow / 2, -grow / 2)
+    out[:, 6] += grow
+    return out
+
+
+def ceiling_tangent(xyz: np.ndarray) -> float | None:
+    """tan of the highest elevation among the points (N, 3) farther than 2 m (None if none):
+    the lidar's highest beam, as this sweep shows it."""
+    r = np.hypot(xyz[:, 0], xyz[:, 1])
+    far = r > 2.0
+    return float(np.max(xyz[far, 2] / r[far])) if far.any() else None
+
+
 class LidarDetector:
     """Person and trolley boxes from one deskewed sweep in the lidar frame (see the module doc)."""
 
@@ -125,10 +157,13 @@ class LidarDetector:
             boxes, probs, counts, labels = merged.boxes, merged.probs, merged.counts, merged.labels
         boxes = boxes.copy()
         cls = np.argmax(probs, axis=1)
+        ceiling = ceiling_tangent(sweep.xyz) if self.cfg.complete_height else None
         for c, name in enumerate(CLASS_NAMES):
             prior = self.classifier.size_prior.get(name)
             if prior is not None and name in _SEMANTIC:
                 boxes[cls == c] = complete_boxes(boxes[cls == c], prior)
+                if self.cfg.complete_height:
+                    boxes[cls == c] = complete_heights(boxes[cls == c], float(prior[2]), ceiling)
         point_labels = np.full(sweep.n_points, -1, np.int64)
         point_labels[sweep.index] = labels
         return SweepClusters(boxes, probs, counts, point_labels)
