@@ -398,6 +398,11 @@ class ClassTrackingConfig(Section):
         description="m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection "
         "starts a track; null = gate_3d_b_m",
     )
+    report_min_score_without_camera: float | None = Field(
+        None,
+        description="report_min_score in lidar-only operation (no camera), where every lidar detection "
+        "starts a track (detector units); null = report_min_score",
+    )
     max_coast: int = Field(5, ge=1, description="consecutive unsupported frames that delete a track (death)")
     report_without_image: bool = Field(
         True,
@@ -501,16 +506,26 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
             ab3dmot_max_age=4,
         ),
         # the simulator's classes: gates and AB3DMOT's threshold / max_age chosen on sim03..sim07
-        # (tools/bench_tracking_sim.py); AB3DMOT's min_hits as published (people 1, vehicles 3)
+        # (tools/bench_tracking_sim.py); AB3DMOT's min_hits as published (people 1, vehicles 3).
+        # Lidar-only with the sensor detector (rugslam map's default): 4 hits and a mean detector
+        # score of 0.8 (lidar-only only: fused operation was not measured), chosen on sim03 and sim04 (tools/tune_tracking_sim.py; the best of both);
+        # the simulated detector scores 1.0, so its benchmark is unchanged
         "person": ClassTrackingConfig(
             gate_3d_b_m=3.0,
             gate_lidar_img_b_px=10.0,
+            min_hits_without_camera=4,
+            report_min_score_without_camera=0.8,
             ab3dmot_threshold=-0.6,
             ab3dmot_min_hits=1,
             ab3dmot_max_age=4,
         ),
         "trolley": ClassTrackingConfig(
-            gate_3d_b_m=3.0, gate_lidar_img_b_px=10.0, ab3dmot_threshold=-0.6, ab3dmot_max_age=4
+            gate_3d_b_m=3.0,
+            gate_lidar_img_b_px=10.0,
+            min_hits_without_camera=4,
+            report_min_score_without_camera=0.8,
+            ab3dmot_threshold=-0.6,
+            ab3dmot_max_age=4,
         ),
     }
 

@@ -10,6 +10,7 @@ from rugslam.types import FrameDetections, SemanticClass
 
 PERSON = int(SemanticClass.PERSON)
 PERIOD_NS = 100_000_000  # 10 Hz
+PAPER_RULES = {PERSON: "default"}  # the paper's lifecycle (3 hits, every track reported)
 
 
 def frame(k: int, xs: list[float], scores: list[float], low: list[bool] | None) -> FrameDetections:
@@ -26,7 +27,7 @@ def run(second_pass: bool) -> list[list[int]]:
     With the operating score 0.8 alone, the 0.6 detections never reach the tracker; with the
     second pass they come as low-score detections.
     """
-    tracker = FusionTracker(TrackingConfig())
+    tracker = FusionTracker(TrackingConfig(), class_names=PAPER_RULES)
     ids = []
     for k in range(30):
         x = 5.0 + 0.1 * k
@@ -54,7 +55,7 @@ def test_low_score_detections_keep_the_track_measured_and_start_none():
 
 
 def test_no_low_mask_is_the_first_pass_alone():
-    a, b = FusionTracker(TrackingConfig()), FusionTracker(TrackingConfig())
+    a, b = (FusionTracker(TrackingConfig(), class_names=PAPER_RULES) for _ in range(2))
     for k in range(8):
         f = frame(k, [5.0 + 0.1 * k], [0.9], None)
         g = frame(k, [5.0 + 0.1 * k], [0.9], [False])

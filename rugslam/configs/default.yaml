@@ -54,6 +54,8 @@ tracking:
       min_hits_without_camera: null
       # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
       gate_3d_b_m_without_camera: null
+      # report_min_score in lidar-only operation (no camera), where every lidar detection starts a track (detector units); null = report_min_score
+      report_min_score_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 5
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -99,6 +101,8 @@ tracking:
       min_hits_without_camera: 2
       # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
       gate_3d_b_m_without_camera: null
+      # report_min_score in lidar-only operation (no camera), where every lidar detection starts a track (detector units); null = report_min_score
+      report_min_score_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 10
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -144,6 +148,8 @@ tracking:
       min_hits_without_camera: 2
       # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
       gate_3d_b_m_without_camera: 1.0
+      # report_min_score in lidar-only operation (no camera), where every lidar detection starts a track (detector units); null = report_min_score
+      report_min_score_without_camera: null
       # consecutive unsupported frames that delete a track (death)
       max_coast: 10
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -186,9 +192,11 @@ tracking:
       # consecutive measured frames confirming a track (count)
       min_hits: 3
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
-      min_hits_without_camera: null
+      min_hits_without_camera: 4
       # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
       gate_3d_b_m_without_camera: null
+      # report_min_score in lidar-only operation (no camera), where every lidar detection starts a track (detector units); null = report_min_score
+      report_min_score_without_camera: 0.8
       # consecutive unsupported frames that delete a track (death)
       max_coast: 5
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)
@@ -231,9 +239,11 @@ tracking:
       # consecutive measured frames confirming a track (count)
       min_hits: 3
       # min_hits in lidar-only operation (no camera), where every lidar detection starts a track; null = min_hits (count)
-      min_hits_without_camera: null
+      min_hits_without_camera: 4
       # m, gate_3d_b_m in lidar-only operation (no camera), where every lidar detection starts a track; null = gate_3d_b_m
       gate_3d_b_m_without_camera: null
+      # report_min_score in lidar-only operation (no camera), where every lidar detection starts a track (detector units); null = report_min_score
+      report_min_score_without_camera: 0.8
       # consecutive unsupported frames that delete a track (death)
       max_coast: 5
       # with a camera, also report a track in a frame no image detection supports (its image box is then its projected 3D box); false reports image-supported frames only (bool)

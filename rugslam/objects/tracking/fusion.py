@@ -218,6 +218,8 @@ class FusionTracker:
                     values[_COL["min_hits"]] = entry.min_hits_without_camera  # lidar-only operation
                 if self.project_sensor is None and entry.gate_3d_b_m_without_camera is not None:
                     values[_COL["gate_3d_b_m"]] = entry.gate_3d_b_m_without_camera
+                if self.project_sensor is None and entry.report_min_score_without_camera is not None:
+                    values[_COL["report_min_score"]] = entry.report_min_score_without_camera
                 # an unset threshold: births never pass it, reports always do
                 unset = {k: -np.inf if k == "report_min_score" else np.inf for k in PARAMS}
                 unset["new_track_max_speed_mps"] = unset["image_box_min_own_iou"] = np.nan
