@@ -508,8 +508,8 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
         # the simulator's classes: gates and AB3DMOT's threshold / max_age chosen on sim03..sim07
         # (tools/bench_tracking_sim.py); AB3DMOT's min_hits as published (people 1, vehicles 3).
         # Lidar-only with the sensor detector (rugslam map's default): 4 hits and a mean detector
-        # score of 0.8 (lidar-only only: fused operation was not measured), chosen on sim03 and sim04 (tools/tune_tracking_sim.py; the best of both);
-        # the simulated detector scores 1.0, so its benchmark is unchanged
+        # score of 0.8 (lidar-only only: fused operation was not measured), chosen on sim03 and
+        # sim04 (tools/tune_tracking_sim.py; the best of both); the simulated detector scores 1.0
         "person": ClassTrackingConfig(
             gate_3d_b_m=3.0,
             gate_lidar_img_b_px=10.0,

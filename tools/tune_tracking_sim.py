@@ -96,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     run = Results.load(args.work / "run")
     detections = _load(args.work / "detections.npz")
     truth = read_truth(args.sim / "ground_truth")
-    alignment = evaluate(run.trajectory, read_tum(args.sim / "ground_truth" / "lidar_poses_tum.txt")).alignment
+    truth_poses = read_tum(args.sim / "ground_truth" / "lidar_poses_tum.txt")
+    alignment = evaluate(run.trajectory, truth_poses).alignment
     truth_run = truth_on(truth, matched_sweeps(run.trajectory.stamps_ns, truth.stamps_ns, args.work / "run"))
     print("| setting | paper MOTA, all rows (%) | FP / FN / IDSW | paper MOTA, measured rows (%) |")
     print("|---|---|---|---|")
