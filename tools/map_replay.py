@@ -1,20 +1,30 @@
-"""The static mapper alone, replayed on the inputs a whole `rugslam map` run gave it; why dynamic points stay.
+"""The static mapper alone, replayed on the inputs a whole `rugslam map` run gave it: its CPU time, its
+outputs' digest, variants' scores, and why dynamic points stay.
 
-    python tools/map_replay.py capture SIM_DIR CAPTURE [--frames 200]
-    python tools/map_replay.py replay CAPTURE OUT [--config CFG.yaml]
-    python tools/map_replay.py causes SIM_DIR CAPTURE [--config CFG.yaml] [--markdown]
+    python tools/map_replay.py capture SIM_DIR_OR_BAG CAPTURE [--frames 200] [--config CFG.yaml]
+    python tools/map_replay.py replay CAPTURE [OUT] [--config CFG.yaml] [--repeat R] [--digest]
+    python tools/map_replay.py causes SIM_DIR CAPTURE [--config CFG.yaml]
+    python tools/map_replay.py grid SIM_DIR CAPTURE ["key=value,..." ...] [--config CFG.yaml]
 
-``capture`` runs `rugslam map` with its defaults (estimated poses, the sensor detector, tracking,
-prediction) on SIM_DIR/bag into CAPTURE/run and keeps, per sweep, what the pipeline hands the
-:class:`~rugslam.mapping.removal.StaticMapper`: the deskewed points in ``map`` (float32), their
-times, the valid mask, the sensor pose, the confirmed tracks, the predicted futures and the
-lidar detections (CAPTURE/sweeps/NNNNNN.pkl, about 2 MB a sweep). The upstream stages cost some
-five times the mapper, so choosing the mapper's parameters on training scenarios replays only it.
+``capture`` runs `rugslam map` (its defaults, or ``--config``: estimated poses, the sensor
+detector, tracking, prediction) on SIM_DIR/bag (or a bag) into CAPTURE/run and keeps, per sweep,
+what the pipeline hands the :class:`~rugslam.mapping.removal.StaticMapper`: the deskewed points
+in ``map`` (float32), their times, the valid mask, the sensor pose, the confirmed tracks, the
+predicted futures, the mapper's detection boxes and the lidar detections
+(CAPTURE/sweeps/NNNNNN.pkl, about 2 MB a sweep, written as the run goes). The upstream stages
+cost some five times the mapper, so timing the mapper or choosing its parameters replays only it.
 
-``replay`` runs the mapper (MappingConfig from ``--config``, a `rugslam config`-style YAML with
-a ``mapping:`` section; defaults otherwise) over a capture and writes OUT/labels, static_map.pcd,
-raw_map.pcd and poses_tum.txt (the run's), so that ``rugslam eval map SIM_DIR OUT`` scores it; it
-prints the mapper's CPU ms per sweep.
+``replay`` gives those sweeps, one file at a time, to a fresh mapper (MappingConfig from
+``--config``, a `rugslam config`-style YAML with a ``mapping:`` section; defaults otherwise),
+then ``finish``, and prints the mapper's CPU ms per sweep (``time.thread_time`` around its calls:
+other jobs on a shared machine do not inflate it, reading the capture is not counted): the
+median over the calls that committed one sweep (one sweep taken and one decided: the steady
+state) and the mean (every call's time, ``finish`` included, over the sweeps), and the mapper's
+own per-stage means (:meth:`StaticMapper.timing_ms`). ``--repeat R`` replays R times and reports
+the fastest replay (the least disturbed by other jobs); ``--digest`` prints a sha256 of the
+labels and of both maps, so that a faster mapper can be shown to give the very same outputs.
+With OUT it writes OUT/labels, static_map.pcd, raw_map.pcd and poses_tum.txt (the run's), so
+that ``rugslam eval map SIM_DIR OUT`` scores it.
 
 ``causes`` replays likewise and sorts every dynamic truth point that the mapper kept (and the
 ERASOR voxels they preserve) by why it stayed:
@@ -29,6 +39,9 @@ with, for the points no box took, why the residual test kept them (``explained``
 already held the voxel from enough sweeps; ``low residual``; ``not seen free``: too few
 other sweeps' rays passed behind it; ``veto``), and whether the actor was standing still
 (truth speed below 0.2 m/s).
+
+``grid`` scores variants of the mapping section (``key=value`` overrides) on one capture with
+`rugslam eval map`'s scores, the truth read once.
 """
 
 from __future__ import annotations
@@ -38,10 +51,14 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
+import hashlib
 import pickle
 import shutil
+import sys
 import time
 from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +68,7 @@ from rugslam.geometry import transform_points, voxel_keys
 from rugslam.io.labels import STATIC, label_path, write_labels
 from rugslam.mapping.export import write_pcd
 from rugslam.mapping.removal import StaticMapper
+from rugslam.threads import single_threaded_blas
 from rugslam.types import NS_PER_S, Futures
 
 #: m, a track is near an actor when a report's centre lies this close to the actor's points' centroid (x-y)
@@ -60,13 +78,23 @@ NEAR_M = 1.0
 # -- capture ---------------------------------------------------------------------------------
 
 
-def capture(sim: Path, cap: Path, frames: int | None) -> None:
+def bag_path(path: Path) -> Path:
+    """A simulator recording's bag (``RECORDING/bag``) or the path itself."""
+    return path / "bag" if (path / "bag").exists() else path
+
+
+def capture(source: Path, cap: Path, frames: int | None, cfg: Config | None = None) -> int:
+    """Run `rugslam map` on ``source`` (a recording or a bag) into ``cap``/run, keeping each
+    sweep's mapper inputs in ``cap``/sweeps as it goes; how many sweeps were kept."""
     from rugslam.pipeline import run_map
 
     sweeps_dir = cap / "sweeps"
-    sweeps_dir.mkdir(parents=True, exist_ok=True)
+    shutil.rmtree(sweeps_dir, ignore_errors=True)  # a capture is one run's sweeps, never a mix
+    sweeps_dir.mkdir(parents=True)
+    kept = 0
 
-    def keep(result) -> None:  # the arguments Pipeline._clean builds, from the same result
+    def keep(result) -> None:  # noqa: ANN001 - the arguments Pipeline._clean builds, from the same result
+        nonlocal kept
         sweep, valid = result.sweep, result.valid
         points = np.full((len(sweep), 3), np.nan, np.float32)
         points[valid] = transform_points(result.T_map_lidar, result.points())
@@ -81,21 +109,25 @@ def capture(sim: Path, cap: Path, frames: int | None) -> None:
             "valid": np.asarray(valid, bool), "T": np.asarray(result.T_map_lidar),
             "intensity": sweep.intensity,
             "tracks": list(result.tracks.records()) if result.tracks is not None else [],
-            "futures": futures, "detections": dets,
+            "futures": futures, "detections": dets, "map_boxes": result.map_boxes,
         }  # fmt: skip
         with open(sweeps_dir / f"{result.index:06d}.pkl", "wb") as fh:
             pickle.dump(rec, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        kept += 1
 
-    run_map(sim / "bag", cap / "run", max_frames=frames, on_step=keep, report=False)
+    run_map(bag_path(source), cap / "run", cfg, max_frames=frames, on_step=keep, report=False)
+    return kept
 
 
-def _sweeps(cap: Path):
+def _sweeps(cap: Path) -> Iterator[dict]:
+    """The capture's sweeps in order, read one file at a time (a capture may not fit in memory)."""
     for path in sorted((cap / "sweeps").glob("*.pkl")):
         with open(path, "rb") as fh:
             yield pickle.load(fh)
 
 
 def _mapper_args(rec: dict) -> tuple:
+    """StaticMapper.add_sweep's arguments from one captured sweep (as Pipeline._clean builds them)."""
     valid = rec["valid"]
     times = rec["stamp_ns"] + np.round(rec["rel_s"].astype(np.float64) * NS_PER_S).astype(np.int64)
     fut = None
@@ -103,7 +135,7 @@ def _mapper_args(rec: dict) -> tuple:
         ids, step, sel = rec["futures"]
         fut = Futures(ids, step, sel, np.zeros((len(ids), 0) + sel.shape[1:]), np.zeros(len(ids), bool))
     return (rec["index"], rec["points"].astype(np.float64), times, valid, rec["tracks"], rec["T"],
-            rec["intensity"], fut, None)  # fmt: skip
+            rec["intensity"], fut, rec.get("map_boxes"))  # fmt: skip
 
 
 def _mapping_config(path: Path | None) -> tuple[MappingConfig, float]:
@@ -143,49 +175,112 @@ class _Explaining(StaticMapper):
 WHY = ("explained", "low residual", "not seen free", "veto", "removed")
 
 
-def replay(cap: Path, out: Path | None, mcfg: MappingConfig, voxel_m: float, explain: bool = False):
-    """Run the mapper over a capture: (mapper, {sweep: labels}, {sweep: per-point why code},
-    the mapper's CPU ms per sweep)."""
+@dataclass
+class Replay:
+    """One replay of a capture on a fresh mapper."""
+
+    mapper: StaticMapper
+    labels: dict[int, np.ndarray] = field(default_factory=dict)  # sweep -> labels per input point
+    why: dict[int, np.ndarray] = field(default_factory=dict)  # sweep -> per-point WHY code (explain)
+    call_ms: list[float] = field(default_factory=list)  # thread CPU ms of each add_sweep, then finish
+    committed: list[int] = field(default_factory=list)  # sweeps each of those calls committed
+
+    @property
+    def mean_ms(self) -> float:
+        """CPU ms per sweep: every call's time (``finish`` too) over the sweeps."""
+        return float(np.sum(self.call_ms)) / max(len(self.labels), 1)
+
+    @property
+    def median_ms(self) -> float:
+        """CPU ms, the median of the calls that took one sweep and committed one (the steady
+        state; the first ``delay_sweeps`` calls only take theirs)."""
+        ms, n = np.array(self.call_ms[:-1]), np.array(self.committed[:-1])
+        steady = ms[n == 1]
+        return float(np.median(steady if len(steady) else ms)) if len(ms) else 0.0
+
+
+def replay(cap: Path, out: Path | None, mcfg: MappingConfig, voxel_m: float, explain: bool = False) -> Replay:
+    """Run a fresh mapper over a capture (writing OUT's labels and maps when ``out`` is given)."""
     mapper = (_Explaining if explain else StaticMapper)(mcfg, voxel_m)
-    labels: dict[int, np.ndarray] = {}
-    why: dict[int, np.ndarray] = {}
+    run = Replay(mapper)
     groups: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    cpu = 0.0
 
     def take(done: list) -> None:
         for i, lab in done:
-            labels[i] = lab
+            run.labels[i] = lab
             if explain and i in groups:  # per valid point, its voxel's code
                 valid_idx, inverse = groups.pop(i)
                 code = np.full(len(lab), -1, np.int8)
                 w = mapper.why.pop(i, None)
                 if w is not None:
                     code[valid_idx] = w[inverse]
-                why[i] = code
+                run.why[i] = code
             if out is not None:
                 write_labels(label_path(out / "labels", i), lab)
+
+    def timed(call, *args) -> list:  # noqa: ANN001
+        t0 = time.thread_time()
+        done = call(*args)
+        run.call_ms.append(1e3 * (time.thread_time() - t0))
+        run.committed.append(len(done))
+        return done
 
     if out is not None:
         shutil.rmtree(out / "labels", ignore_errors=True)
         (out / "labels").mkdir(parents=True)
     for rec in _sweeps(cap):
-        args = _mapper_args(rec)
-        t0 = time.process_time()
-        done = mapper.add_sweep(*args)
-        cpu += time.process_time() - t0
+        done = timed(mapper.add_sweep, *_mapper_args(rec))
         if explain:
             p = mapper._pending[-1]
             groups[p.index] = (p.valid_idx, p.groups.inverse)
         take(done)
-    t0 = time.process_time()
-    done = mapper.finish()
-    cpu += time.process_time() - t0
-    take(done)
+    take(timed(mapper.finish))
     if out is not None:
         write_pcd(out / "static_map.pcd", mapper.static_points())
         write_pcd(out / "raw_map.pcd", mapper.raw_points())
         shutil.copy(cap / "run" / "poses_tum.txt", out / "poses_tum.txt")
-    return mapper, labels, why, 1000 * cpu / max(len(labels), 1)
+    return run
+
+
+def digest(run: Replay) -> dict[str, str]:
+    """sha256 (first 16 hex digits) of the labels (in sweep order) and of each map's points and
+    intensities: equal digests, equal outputs."""
+
+    def sha(*arrays: np.ndarray) -> str:
+        h = hashlib.sha256()
+        for a in arrays:
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.hexdigest()[:16]
+
+    m = run.mapper
+    return {
+        "labels": sha(*(run.labels[i] for i in sorted(run.labels))),
+        "static_map": sha(m.static_points(), m.static_intensities()),
+        "raw_map": sha(m.raw_points(), m.raw_intensities()),
+    }
+
+
+def fastest(cap: Path, out: Path | None, mcfg: MappingConfig, voxel_m: float, repeat: int = 1) -> Replay:
+    """The fastest (least total CPU) of ``repeat`` replays; OUT is written by the first only."""
+    best = None
+    for k in range(max(repeat, 1)):
+        run = replay(cap, out if k == 0 else None, mcfg, voxel_m)
+        if best is None or sum(run.call_ms) < sum(best.call_ms):
+            best = run
+    return best
+
+
+def summary(run: Replay, digests: bool = False) -> str:
+    """The replay's report: CPU ms per sweep (median, mean), per-stage means, digests."""
+    stages = ", ".join(f"{k} {v:.2f}" for k, v in run.mapper.timing_ms().items())
+    lines = [
+        f"{len(run.labels)} sweeps, mapper CPU ms per sweep: median {run.median_ms:.2f}, "
+        f"mean {run.mean_ms:.2f} (thread CPU time of its calls)",
+        f"per stage (mean CPU ms per committed sweep): {stages}",
+    ]
+    if digests:
+        lines.append("sha256: " + ", ".join(f"{k} {v}" for k, v in digest(run).items()))
+    return "\n".join(lines)
 
 
 # -- causes ------------------------------------------------------------------------------------
@@ -214,7 +309,8 @@ def causes(sim: Path, cap: Path, mcfg: MappingConfig, voxel_m: float) -> tuple[C
     """Per cause: kept dynamic points and the ERASOR voxels (0.2 m, true placement) they preserve."""
     from rugslam.eval.map_quality import iter_truth_sweeps
 
-    _, labels, why, _ = replay(cap, None, mcfg, voxel_m, explain=True)
+    run = replay(cap, None, mcfg, voxel_m, explain=True)
+    labels, why = run.labels, run.why
     recs = {r["index"]: (r["stamp_ns"], r["points"], r["tracks"], r["T"]) for r in _sweeps_light(cap)}
     speed = _truth_speed(sim)
     # per actor: the sweeps at which a track report came near it
@@ -347,7 +443,8 @@ def grid(sim: Path, cap: Path, specs: list[str], mcfg: MappingConfig, voxel_m: f
     truth = {s.index: (s.instance != 0, voxel_keys(s.points_map, voxel_m)) for s in iter_truth_sweeps(sim)}
     for spec in specs:
         cfg = _variant(mcfg, spec)
-        _, labels, _, ms = replay(cap, None, cfg, voxel_m)
+        run = replay(cap, None, cfg, voxel_m)
+        labels, ms = run.labels, run.mean_ms
         q = MapQuality()
         sets = {k: _KeySet() for k in ("static", "static_kept", "dynamic", "dynamic_kept")}
         for i in sorted(labels):
@@ -361,40 +458,46 @@ def grid(sim: Path, cap: Path, specs: list[str], mcfg: MappingConfig, voxel_m: f
               f"RR {100 * q.rr:.2f} F1 {q.f1:.4f} mapper {ms:.1f} CPU ms/sweep", flush=True)  # fmt: skip
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    c = sub.add_parser("capture")
-    c.add_argument("sim", type=Path)
+    c = sub.add_parser("capture", help="run rugslam map and keep the mapper's inputs per sweep")
+    c.add_argument("sim", type=Path, help="a simulator recording (with bag/) or a bag")
     c.add_argument("capture", type=Path)
-    c.add_argument("--frames", type=int, default=200)
-    r = sub.add_parser("replay")
+    c.add_argument("--frames", type=int, default=200, help="sweeps (default 200)")
+    r = sub.add_parser("replay", help="a fresh mapper over a capture: CPU ms per sweep, outputs")
     r.add_argument("capture", type=Path)
-    r.add_argument("out", type=Path)
-    r.add_argument("--config", type=Path)
-    k = sub.add_parser("causes")
+    r.add_argument("out", type=Path, nargs="?", default=None, help="write labels and maps here")
+    r.add_argument("--repeat", type=int, default=1, help="replays; the fastest is reported (default 1)")
+    r.add_argument("--digest", action="store_true", help="also print sha256 of the labels and maps")
+    k = sub.add_parser("causes", help="why the kept dynamic points stayed")
     k.add_argument("sim", type=Path)
     k.add_argument("capture", type=Path)
-    k.add_argument("--config", type=Path)
-    g = sub.add_parser("grid")
+    g = sub.add_parser("grid", help="score variants of the mapping section")
     g.add_argument("sim", type=Path)
     g.add_argument("capture", type=Path)
     g.add_argument("variants", nargs="*", default=[""], help="key=value,... overrides of the mapping section")
-    g.add_argument("--config", type=Path)
-    a = ap.parse_args()
-    if a.cmd == "capture":
-        capture(a.sim, a.capture, a.frames)
-    elif a.cmd == "replay":
+    for q in (c, r, k, g):
+        q.add_argument("--config", type=Path, default=None, help="a config YAML (default: the defaults)")
+    a = ap.parse_args(argv)
+    source = a.sim if a.cmd == "capture" else a.capture
+    if not source.exists():
+        print(f"error: {source} does not exist", file=sys.stderr)
+        return 2
+    with single_threaded_blas():
+        if a.cmd == "capture":
+            n = capture(a.sim, a.capture, a.frames, load_config(a.config) if a.config else None)
+            print(f"{n} sweeps' mapper inputs in {a.capture / 'sweeps'}")
+            return 0
         mcfg, voxel_m = _mapping_config(a.config)
-        mapper, labels, _, ms = replay(a.capture, a.out, mcfg, voxel_m)
-        print(f"{len(labels)} sweeps, mapper {ms:.1f} CPU ms per sweep")
-    elif a.cmd == "grid":
-        mcfg, voxel_m = _mapping_config(a.config)
-        grid(a.sim, a.capture, a.variants or [""], mcfg, voxel_m)
-    else:
-        mcfg, voxel_m = _mapping_config(a.config)
-        _print_causes(*causes(a.sim, a.capture, mcfg, voxel_m))
+        if a.cmd == "replay":
+            print(summary(fastest(a.capture, a.out, mcfg, voxel_m, a.repeat), a.digest))
+        elif a.cmd == "grid":
+            grid(a.sim, a.capture, a.variants or [""], mcfg, voxel_m)
+        else:
+            _print_causes(*causes(a.sim, a.capture, mcfg, voxel_m))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
