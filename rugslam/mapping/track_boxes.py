@@ -78,15 +78,26 @@ class TrackHistory:
     future: np.ndarray | None = None  # (F, 3) m: centre at present + (k + 1) * step
     span_only: bool = False  # a bridge: boxes between its first and last report only
     _arrays: tuple[np.ndarray, ...] | None = field(default=None, repr=False, compare=False)
+    # (reports, (back_s, fwd_s)): TrackBoxes.horizons as of that many reports (asked twice per
+    # sweep for each candidate track; it changes only with a new report)
+    _horizons: tuple[int, tuple[float, float]] | None = field(default=None, repr=False, compare=False)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """stamps (K,) ns, boxes (K, 7) with unwrapped headings, velocities (K, 3), stds (K,);
         built once per new report (the mapper asks several times a sweep)."""
+        return self._cached()[:4]
+
+    def stamps_s(self) -> np.ndarray:
+        """(K,) s, each report's time after the first (float64), built with :meth:`arrays`."""
+        return self._cached()[4]
+
+    def _cached(self) -> tuple[np.ndarray, ...]:
         if self._arrays is None or len(self._arrays[0]) != len(self.stamps):
             b = np.array(self.boxes)
             b[:, 3] = np.unwrap(b[:, 3])  # so that interpolated headings do not spin
             stamps, vel = np.array(self.stamps, np.int64), np.array(self.velocities)
-            self._arrays = (stamps, b, vel, np.array(self.stds))
+            srel = (stamps - stamps[0]).astype(np.float64) / NS_PER_S
+            self._arrays = (stamps, b, vel, np.array(self.stds), srel)
         return self._arrays
 
     def travel_m(self) -> float:
@@ -157,7 +168,7 @@ class TrackBoxes:
         t_ns = np.asarray(t_ns, np.int64)
         stamps, boxes, vel, std = h.arrays()
         rel = (t_ns - stamps[0]).astype(np.float64) / NS_PER_S
-        srel = (stamps - stamps[0]).astype(np.float64) / NS_PER_S
+        srel = h.stamps_s()
         out = np.empty((len(t_ns), 7))
         for a in range(4):  # centre and (unwrapped) heading, linearly between reports
             out[:, a] = np.interp(rel, srel, boxes[:, a])
@@ -193,12 +204,15 @@ class TrackBoxes:
 
     def horizons(self, h: TrackHistory) -> tuple[float, float]:
         """s, how far back and forward track ``h``'s box reaches (longer for a track that moved)."""
+        if h._horizons is not None and h._horizons[0] == len(h.stamps):
+            return h._horizons[1]
         s = self.s
         back, fwd = s.backward_horizon_s, s.forward_horizon_s
         mb, mf = s.mover_backward_horizon_s, s.mover_forward_horizon_s
-        if (mb is None and mf is None) or not self.moved(h):
-            return back, fwd
-        return (back if mb is None else mb), (fwd if mf is None else mf)
+        if (mb is not None or mf is not None) and self.moved(h):
+            back, fwd = (back if mb is None else mb), (fwd if mf is None else mf)
+        h._horizons = (len(h.stamps), (back, fwd))
+        return back, fwd
 
     @staticmethod
     def _forward(
