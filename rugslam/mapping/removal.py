@@ -299,7 +299,11 @@ class StaticMapper:
         return p.index, labels
 
     def _by_tracks(self, p: _Pending) -> np.ndarray:
-        """Per valid point: inside some track's box at the point's own time."""
+        """Per valid point: inside some track's box at the point's own time.
+
+        The candidate tracks' boxes are computed in two batches (:meth:`TrackBoxes.boxes_of`):
+        each track's at the sweep's start, middle and end, for a coarse search of the sweep's
+        voxels near it, then at every distinct time of its nearby points, for the exact test."""
         dyn = np.zeros(len(p.points), bool)
         if len(p.points) == 0:
             return dyn
@@ -307,9 +311,16 @@ class StaticMapper:
         mid = (t0 + t1) // 2
         half_s = (t1 - t0) / 2 / NS_PER_S
         reach = np.sqrt(3) * self.voxel_m
-        for h in self.tracks.candidates(t0, t1):
-            box, margin, valid = self.tracks.boxes_at(h, np.array([t0, mid, t1]))
-            if not valid.any():
+        cands = self.tracks.candidates(t0, t1)
+        if not cands:
+            return dyn
+        three = np.tile(np.array([t0, mid, t1], np.int64), len(cands))
+        box3, margin3, valid3 = self.tracks.boxes_of(cands, np.arange(0, 3 * len(cands) + 1, 3), three)
+        tracks, members, times, at = [], [], [], []
+        n_times = 0
+        for i, h in enumerate(cands):
+            box, margin = box3[3 * i : 3 * i + 3], margin3[3 * i : 3 * i + 3]
+            if not valid3[3 * i : 3 * i + 3].any():
                 continue
             # coarse: voxels near the box over the sweep's time span, then exact per point
             speed = float(np.linalg.norm(h.velocities[-1][:2]))
@@ -317,19 +328,26 @@ class StaticMapper:
             r += float(np.linalg.norm(box[0, :2] - box[2, :2]))
             zlo = box[:, 2].min() - box[1, 6] / 2 - self.cfg.floor_margin_m - reach
             zhi = box[:, 2].max() + box[1, 6] / 2 + margin.max() + reach
-            members = self._near(p, box[1, 0], box[1, 1], r, zlo, zhi)
-            if len(members) == 0:
+            near = self._near(p, box[1, 0], box[1, 1], r, zlo, zhi)
+            if len(near) == 0:
                 continue
-            members = members[~dyn[members]]
             # the box at each point's own time, computed once per distinct time: a sweep's
             # points share its columns' firing times (some 100 among an object's thousands)
-            t = p.times_ns[members]
-            times = np.unique(t)  # a plain sort, then the inverse by bisection: no argsort
-            at = np.searchsorted(times, t)
-            boxes, margins, ok = self.tracks.boxes_at(h, times)
-            pts = np.take(p.points, members, axis=0)
-            inside = ok[at] & points_in_boxes(pts, boxes, margins, self.cfg.floor_margin_m, which=at)
-            dyn[members[inside]] = True
+            t = p.times_ns[near]
+            distinct = np.unique(t)  # a plain sort, then the inverse by bisection: no argsort
+            tracks.append(h)
+            members.append(near)
+            times.append(distinct)
+            at.append(np.searchsorted(distinct, t) + n_times)
+            n_times += len(distinct)
+        if not tracks:
+            return dyn
+        starts = np.concatenate([[0], np.cumsum([len(t) for t in times])])
+        boxes, margins, ok = self.tracks.boxes_of(tracks, starts, np.concatenate(times))
+        members_all, at_all = np.concatenate(members), np.concatenate(at)
+        pts = np.take(p.points, members_all, axis=0)
+        inside = ok[at_all] & points_in_boxes(pts, boxes, margins, self.cfg.floor_margin_m, which=at_all)
+        dyn[members_all[inside]] = True
         return dyn
 
     def _near(

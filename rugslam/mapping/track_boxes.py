@@ -166,31 +166,74 @@ class TrackBoxes:
         """Boxes (M, 7) of track ``h`` at instants ``t_ns`` (M,), their margins (M,) m, and
         whether the track has a box then (M,) (outside its horizons it has none)."""
         t_ns = np.asarray(t_ns, np.int64)
-        stamps, boxes, vel, std = h.arrays()
-        rel = (t_ns - stamps[0]).astype(np.float64) / NS_PER_S
-        srel = h.stamps_s()
+        return self.boxes_of([h], np.array([0, len(t_ns)]), t_ns)
+
+    def boxes_of(
+        self, hs: Sequence[TrackHistory], starts: np.ndarray, t_ns: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`boxes_at` of several tracks in one pass: track ``hs[i]`` at the instants
+        ``t_ns[starts[i]:starts[i + 1]]`` (``starts`` (K + 1,) ascending, from 0 to M); boxes
+        (M, 7), margins (M,) m, valid (M,) as :meth:`boxes_at` gives them one track at a time.
+
+        Why: the mapper asks for some ten tracks' boxes twice a sweep, and one track's call is
+        some 40 numpy calls on a few elements; here the calls are per batch, a few per track.
+        The centre and heading are interpolated with np.interp's own formula (``fp[j]`` at a
+        report, else ``slope * (x - xp[j]) + fp[j]``, ``fp[0]`` / ``fp[-1]`` outside), so the
+        values are np.interp's to the bit."""
+        t_ns = np.asarray(t_ns, np.int64)
+        starts = np.asarray(starts, np.int64)
+        cached = [h._cached() for h in hs]
+        n = np.array([len(c[0]) for c in cached], np.int64)
+        off = np.concatenate([[0], np.cumsum(n)])  # track i's reports: rows off[i]:off[i + 1]
+        boxes = np.concatenate([c[1] for c in cached])
+        vel = np.concatenate([c[2] for c in cached])
+        std = np.concatenate([c[3] for c in cached])
+        srel = np.concatenate([c[4] for c in cached])
+        track = np.repeat(np.arange(len(hs)), np.diff(starts))  # each instant's track
+        first, last = off[:-1][track], off[1:][track] - 1  # its first and last report's row
+        rel = (t_ns - np.array([c[0][0] for c in cached], np.int64)[track]).astype(np.float64) / NS_PER_S
+        j = np.empty(len(t_ns), np.int64)  # the last report at or before each instant (first - 1: none)
+        later = np.empty(len(t_ns), np.int64)  # the first report at or after it (clamped to the last)
+        for i, c in enumerate(cached):
+            q = slice(starts[i], starts[i + 1])
+            j[q] = np.searchsorted(c[4], rel[q], side="right") - 1 + off[i]
+            later[q] = np.minimum(np.searchsorted(c[4], rel[q]), n[i] - 1) + off[i]
         out = np.empty((len(t_ns), 7))
-        for a in range(4):  # centre and (unwrapped) heading, linearly between reports
-            out[:, a] = np.interp(rel, srel, boxes[:, a])
-        later = np.minimum(np.searchsorted(srel, rel), len(srel) - 1)
+        # centre and (unwrapped) heading, linearly between reports (np.interp's formula, see above)
+        lo = np.clip(j, first, np.maximum(last - 1, first))
+        hi = np.minimum(lo + 1, last)
+        with np.errstate(divide="ignore", invalid="ignore"):  # one-report tracks: replaced below
+            slope = (boxes[hi, :4] - boxes[lo, :4]) / (srel[hi] - srel[lo])[:, None]
+        out[:, :4] = slope * (rel - srel[lo])[:, None] + boxes[lo, :4]
+        on = (j >= first) & (srel[np.maximum(j, first)] == rel)  # at a report: its own value
+        out[on, :4] = boxes[j[on], :4]
+        out[rel < 0, :4] = boxes[first[rel < 0], :4]
+        past = rel >= srel[last]
+        out[past, :4] = boxes[last[past], :4]
         out[:, 4:7] = boxes[later, 4:7]
         margin = self.s.box_margin_m + self.s.position_std_k * std[later]
         valid = np.ones(len(t_ns), bool)
-        before, after = rel < 0, rel > srel[-1]
-        back_s, fwd_s = self.horizons(h)
+        before, after = rel < 0, rel > srel[last]
+        back_s, fwd_s = np.array([self.horizons(h) for h in hs]).reshape(-1, 2).T
         if before.any():  # (most calls have instants on one side only, or none)
             dt_before = -rel[before]
-            out[before, :3] = boxes[0, :3] - vel[0] * dt_before[:, None]
+            out[before, :3] = boxes[first[before], :3] - vel[first[before]] * dt_before[:, None]
             margin[before] += self.s.extrapolation_growth_mps * dt_before
-            valid[before] = dt_before <= back_s
+            valid[before] = dt_before <= back_s[track[before]]
         if after.any():
-            dt_after = rel[after] - srel[-1]
-            out[after, :3] = self._forward(h, boxes[-1], vel[-1], t_ns[after], dt_after)
+            dt_after = rel[after] - srel[last[after]]
+            where = np.flatnonzero(after)
+            for i in np.unique(track[after]).tolist():  # each track's own future
+                k = track[where] == i
+                end = off[i + 1] - 1
+                out[where[k], :3] = self._forward(hs[i], boxes[end], vel[end], t_ns[where[k]], dt_after[k])
             margin[after] += self.s.extrapolation_growth_mps * dt_after
-            valid[after] = dt_after <= fwd_s
-        if h.span_only:
-            valid &= ~(before | after)
-            margin += self.s.extrapolation_growth_mps * np.maximum(np.minimum(rel, srel[-1] - rel), 0.0)
+            valid[after] = dt_after <= fwd_s[track[after]]
+        span = np.array([h.span_only for h in hs], bool)[track]
+        if span.any():
+            valid &= ~(span & (before | after))
+            gap = np.maximum(np.minimum(rel[span], srel[last[span]] - rel[span]), 0.0)
+            margin[span] += self.s.extrapolation_growth_mps * gap
         return out, margin, valid
 
     def moved(self, h: TrackHistory) -> bool:
