@@ -54,6 +54,10 @@ def test_centroids_are_exact_and_accumulate_over_adds():
     expected = brute_centroids(pts, 0.5)
     assert len(grid) == len(expected)
     np.testing.assert_allclose(sorted_rows(grid.points), sorted_rows(expected), atol=1e-12)
+    # each voxel's row is one cache line, also after the block grew (see static_map._grown_block)
+    assert grid._block.shape[1] * grid._block.itemsize == 64 and grid._block.ctypes.data % 64 == 0
+    grid.add(rng.uniform(20, 60, (20000, 3)))
+    assert grid._block.ctypes.data % 64 == 0 and grid._block.flags.c_contiguous
 
 
 def test_intensity_and_raw_layer():

@@ -1,4 +1,4 @@
-"""An incremental voxel map: per-voxel point sums, counts, intensity sums and last-seen sweep.
+"""An incremental voxel map: per-voxel point sums, counts, intensity sums and the sweeps that added.
 
 Each ``voxel_m`` cube that received points is one entry of a :class:`VoxelHash`; its values
 live in dense arrays indexed by the entry's slot. Inserting a sweep costs O(points of the
@@ -86,10 +86,27 @@ def _grown(a: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
-# columns of StaticMap's value block (one 72-byte row per voxel slot)
-_SX, _SY, _SZ, _INT, _CNT, _HITS, _LAST, _FIRST, _SEEN = range(9)
-_COLS = 9
+# columns of StaticMap's value block: one 64-byte row per voxel slot, the block aligned to 64
+# bytes (_grown_block), so a row is one cache line: a sweep's gather and scatter of its voxels'
+# rows, random over a block of tens of MB, miss the cache once per row, not twice
+_SX, _SY, _SZ, _INT, _CNT, _HITS, _FIRST, _SEEN = range(8)
+_COLS = 8
 _ROW = np.dtype((np.void, 8 * _COLS))  # a whole row as one item: 1-D fancy indexing moves it at once
+_LINE = 64  # bytes, a cache line
+
+
+def _grown_block(a: np.ndarray, n: int) -> np.ndarray:
+    """:func:`_grown` for the (slots, _COLS) float64 block, its rows on cache-line boundaries."""
+    if len(a) >= n:
+        return a
+    rows = max(n, 2 * len(a), 1024)
+    raw = np.zeros(rows * _COLS + _LINE // 8)
+    skip = (-raw.ctypes.data % _LINE) // 8  # float64s before the first aligned address
+    out = raw[skip : skip + rows * _COLS].reshape(rows, _COLS)
+    out[: len(a)] = a
+    return out
+
+
 # columns of the removed layer (raw = kept + removed)
 _R_INT, _R_CNT = 3, 4
 
@@ -98,7 +115,7 @@ def _put_rows(block: np.ndarray, rows: np.ndarray, values: np.ndarray) -> None:
     """block[rows] = values for distinct rows of a C-contiguous (n, _COLS) float64 block.
 
     Why: numpy's 2-D fancy assignment goes element by element (some 5x slower); viewed as one
-    64-byte item per row, the same assignment is one copy per row."""
+    _ROW-sized item per row, the same assignment is one copy per row."""
     block.view(_ROW).ravel()[rows] = np.ascontiguousarray(values).view(_ROW).ravel()
 
 
@@ -106,12 +123,12 @@ class StaticMap:
     """Voxel centroids of map-frame points, insertable per sweep and deletable box-wise.
 
     Per slot, one row of a float64 block holds the kept points' sums (m), intensity sum, count,
-    the sweeps that brought kept points (hits), the last sweep that added to it, the sweep
-    that created it and the sweeps that brought any point, kept or removed (seen): a sweep's
-    update is one gather and one scatter of whole rows (counts are exact in float64 below
-    2^53). With ``keep_raw`` a second layer holds what was removed (box deletion moves the
-    kept sums there, and a caller's removed points go there), so the raw map (every point)
-    is kept + removed, sharing one index; that layer is touched only where points were removed.
+    the sweeps that brought kept points (hits), the sweep that created it and the sweeps that
+    brought any point, kept or removed (seen): a sweep's update is one gather and one scatter
+    of whole rows (counts are exact in float64 below 2^53). With ``keep_raw`` a second layer
+    holds what was removed (box deletion moves the kept sums there, and a caller's removed
+    points go there), so the raw map (every point) is kept + removed, sharing one index; that
+    layer is touched only where points were removed.
     """
 
     def __init__(self, voxel_m: float, capacity: int = 1 << 16, keep_raw: bool = False) -> None:
@@ -152,7 +169,7 @@ class StaticMap:
 
     def add(self, points: np.ndarray, intensity: np.ndarray | None = None, sweep: int = 0) -> None:
         """Insert (N, 3) map-frame points (m), optionally with their intensities (N,);
-        non-finite points are skipped. ``sweep`` stamps the voxels' last-seen counter."""
+        non-finite points are skipped. ``sweep`` is the index recorded for the voxels it creates."""
         points = np.asarray(points, dtype=np.float64)[:, :3]
         ok = np.all(np.isfinite(points), axis=1)
         points = points[ok]
@@ -167,7 +184,7 @@ class StaticMap:
         return self.index.lookup(np.asarray(keys, np.int64))
 
     def rows_at(self, slots: np.ndarray) -> np.ndarray:
-        """A copy of each slot's value row (V, 9) (zeros for -1): read once for a sweep, its
+        """A copy of each slot's value row (V, _COLS) (zeros for -1): read once for a sweep, its
         decision reads them (:meth:`hits_of`) and :meth:`add_groups` writes them back."""
         if len(self._block) == 0:
             return np.zeros((len(slots), _COLS))
@@ -203,7 +220,7 @@ class StaticMap:
         new = slots < 0
         slots[new] = self.index.insert(keys[new])
         n = self.index.slot_capacity
-        self._block = _grown(self._block, n)
+        self._block = _grown_block(self._block, n)
         # a new voxel's slot is fresh or was freed (zeroed): its row starts at zeros either way
         rows = rows if given else np.take(self._block, slots, axis=0)
         rows[:, _SX : _SZ + 1] += sums
@@ -211,7 +228,6 @@ class StaticMap:
             rows[:, _INT] += intensity_sums
         rows[:, _CNT] += counts
         rows[:, _HITS] += counts > 0
-        rows[:, _LAST] = sweep
         rows[new, _FIRST] = sweep
         rows[:, _SEEN] += 1  # every voxel passed had points (kept or removed)
         _put_rows(self._block, slots, rows)
@@ -303,11 +319,6 @@ class StaticMap:
         """(M,) mean intensity per voxel, in the order of ``points``."""
         s = self._live_slots()
         return self._intensity[s] / self._counts[s]
-
-    @property
-    def last_seen(self) -> np.ndarray:
-        """(M,) the last sweep index that added points to each voxel, in the order of ``points``."""
-        return self._block[self._live_slots(), _LAST].astype(np.int64)
 
     def _raw(self) -> tuple[np.ndarray, np.ndarray]:
         """Slots with any point, and their raw (kept + removed) rows: sums (3), intensity, count."""
