@@ -198,7 +198,9 @@ class StaticMapper:
             stamp = int(np.median(t)) if len(t) else 0
             self.free.add(index, centroids, np.asarray(T_map_lidar, float)[:3, 3], stamp)
         lap = self._lap("range_image", lap)
-        inten = None if intensity is None else np.take(np.asarray(intensity, np.float64), idx)
+        inten = None
+        if intensity is not None:  # the valid rows first, then float64 (a float32 widens exactly)
+            inten = np.take(np.asarray(intensity), idx).astype(np.float64, copy=False)
         if boxes is not None and self.cfg.detection_min_score is not None:
             boxes = np.asarray(boxes, np.float64).reshape(-1, 7)
         else:
