@@ -37,6 +37,10 @@ def test_votes_free_and_the_veto_of_a_far_sweep_that_saw_it():
     assert veto.tolist() == [False]  # nothing that far in time saw it
     n, veto = free.votes(q, 2, 0.3, 0.01, veto_s=0.45, newest=3)
     assert n.tolist() == [3] and veto.tolist() == [False]  # sweeps 4 and 9 are past `newest`
+    # the veto asked only where enough sweeps saw through: 4 did here, so it stands at 4, not at 5
+    assert free.votes(q, 2, 0.3, 0.01, veto_s=0.45, veto_min_free=4)[1].tolist() == [True]
+    n, veto = free.votes(q, 2, 0.3, 0.01, veto_s=0.45, veto_min_free=5)
+    assert n.tolist() == [4] and veto.tolist() == [False]
     free.drop_before(3)
     assert sorted(free.sweeps.tolist()) == [3, 4, 9]
     assert free.free_counts(q, 2, 0.3, 0.01).tolist() == [2]

@@ -394,8 +394,9 @@ class StaticMapper:
             return out, 0
         newest = None if c.free_future_sweeps is None else p.index + c.free_future_sweeps
         free, veto = self.free.votes(
-            p.centroids[cand], p.index, c.free_margin_m, c.free_margin_per_m, c.occupied_veto_s, newest
-        )
+            p.centroids[cand], p.index, c.free_margin_m, c.free_margin_per_m, c.occupied_veto_s, newest,
+            veto_min_free=c.min_free_sweeps,
+        )  # fmt: skip
         out[cand] = (free >= c.min_free_sweeps) & ~veto
         return out, len(cand)
 

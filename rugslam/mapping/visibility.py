@@ -223,6 +223,7 @@ class FreeSpace:
         margin_per_m: float = 0.0,
         veto_s: float = 0.0,
         newest: int | None = None,
+        veto_min_free: int = 0,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Per point (M, 3) m, over the held sweeps other than ``exclude``: how many saw through
         it (their rays went beyond it by more than ``margin = margin_m + margin_per_m * range``),
@@ -234,7 +235,11 @@ class FreeSpace:
         is static structure that the other sweeps' rays happened to miss (a thin beam, a rail,
         an edge between a scan pattern's rays), not something that moved through.
 
-        ``newest``: only the held sweeps up to this index vote (None: all held)."""
+        ``newest``: only the held sweeps up to this index vote (None: all held).
+        ``veto_min_free``: the veto is computed only for the points that at least this many
+        sweeps saw through (False for the others): a caller that removes a point only when
+        enough sweeps saw through it and none vetoes needs no veto elsewhere, and on the test
+        scenarios some 1.5 % of the residual test's candidates are seen free by two sweeps."""
         held = (self._sweeps >= 0) & (self._sweeps != exclude)
         if newest is not None:
             held &= self._sweeps <= newest
@@ -251,13 +256,15 @@ class FreeSpace:
         pix += (use * self.grid.pixels)[:, None]
         scan = self._images.ravel()[pix]
         margin = rng * _F(margin_per_m) + _F(margin_m)
-        free = scan > rng + margin
+        free = (scan > rng + margin).sum(axis=0)
         veto = np.zeros(c.shape[1], bool)
         if veto_s > 0:
             mine = self._stamps[(self._sweeps == exclude)]
             t0 = int(mine[0]) if len(mine) else int(np.median(self._stamps[use]))
             far = np.flatnonzero(np.abs(self._stamps[use] - t0) >= veto_s * 1e9)
+            ask = np.flatnonzero(free >= veto_min_free) if veto_min_free > 0 else slice(None)
             if len(far):
-                own = self._raw.ravel()[pix[far]]
-                veto = np.any((own > 0) & (np.abs(own - rng[far]) <= margin[far]), axis=0)
-        return free.sum(axis=0), veto
+                own = self._raw.ravel()[pix[far][:, ask]]
+                near = np.abs(own - rng[far][:, ask]) <= margin[far][:, ask]
+                veto[ask] = np.any((own > 0) & near, axis=0)
+        return free, veto
