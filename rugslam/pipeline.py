@@ -330,11 +330,10 @@ class Pipeline:
         lidar_points = result.points()
 
         def mapper_args() -> tuple:
+            # the valid points only, with their mask (StaticMapper.add_sweep takes them so)
             sweep, valid = result.sweep, result.valid
-            points = np.full((len(sweep), 3), np.nan)
-            points[valid] = transform_points(result.T_map_lidar, lidar_points)
-            times_ns = np.full(len(sweep), sweep.stamp_ns, np.int64)
-            times_ns[valid] += np.round(result.estimate.times_s * NS_PER_S).astype(np.int64)
+            points = transform_points(result.T_map_lidar, lidar_points)
+            times_ns = sweep.stamp_ns + np.round(result.estimate.times_s * NS_PER_S).astype(np.int64)
             return (result.index, points, times_ns, valid, tracks, result.T_map_lidar, sweep.intensity,
                     result.futures, result.map_boxes)  # fmt: skip
 

@@ -112,6 +112,31 @@ def test_invalid_points_are_labelled_unused(scene):
     assert (lab[:10] == UNUSED).all() and set(lab[10:].tolist()) <= {STATIC, MOVING}
 
 
+def test_the_valid_points_alone_give_the_same_labels_and_maps(scene):
+    """The pipeline hands over only the valid points with their mask: the same decisions."""
+    cfg = MappingConfig(delay_sweeps=2)
+    full, compact = StaticMapper(cfg, 0.2), StaticMapper(cfg, 0.2)
+    rng = np.random.default_rng(4)
+    labels: tuple[dict, dict] = ({}, {})
+    for s in scene[:8]:
+        valid = rng.random(len(s.points)) > 0.1
+        pts = s.points.copy()
+        pts[~valid] = np.nan
+        pts[np.flatnonzero(valid)[0]] = np.inf  # a valid point that is not finite is left out too
+        labels[0].update(full.add_sweep(s.index, pts, s.times_ns, valid, [], s.T_map_lidar))
+        kept = pts[valid]
+        labels[1].update(compact.add_sweep(s.index, kept, s.times_ns[valid], valid, [], s.T_map_lidar))
+    labels[0].update(full.finish())
+    labels[1].update(compact.finish())
+    assert sorted(labels[0]) == sorted(labels[1]) == [s.index for s in scene[:8]]
+    for i, lab in labels[0].items():
+        assert np.array_equal(lab, labels[1][i]) and (lab == UNUSED).sum() > 0
+    assert np.array_equal(full.static_points(), compact.static_points())
+    assert np.array_equal(full.raw_points(), compact.raw_points())
+    with pytest.raises(ValueError):  # neither the whole sweep nor its valid points
+        compact.add_sweep(9, np.zeros((3, 3)), np.zeros(3, np.int64), np.ones(5, bool))
+
+
 def parked(k: int) -> list[TrackedObject]:
     """A 'parked trolley': a track that never moves, on the tree's box."""
     centre, size = TREE

@@ -129,12 +129,14 @@ def _sweeps(cap: Path) -> Iterator[dict]:
 def _mapper_args(rec: dict) -> tuple:
     """StaticMapper.add_sweep's arguments from one captured sweep (as Pipeline._clean builds them)."""
     valid = rec["valid"]
-    times = rec["stamp_ns"] + np.round(rec["rel_s"].astype(np.float64) * NS_PER_S).astype(np.int64)
+    # the valid points only, as the pipeline hands them over (StaticMapper.add_sweep)
+    times = rec["stamp_ns"] + np.round(rec["rel_s"][valid].astype(np.float64) * NS_PER_S).astype(np.int64)
+    points = rec["points"][valid]
     fut = None
     if rec["futures"] is not None:
         ids, step, sel = rec["futures"]
         fut = Futures(ids, step, sel, np.zeros((len(ids), 0) + sel.shape[1:]), np.zeros(len(ids), bool))
-    return (rec["index"], rec["points"].astype(np.float64), times, valid, rec["tracks"], rec["T"],
+    return (rec["index"], points.astype(np.float64), times, valid, rec["tracks"], rec["T"],
             rec["intensity"], fut, rec.get("map_boxes"))  # fmt: skip
 
 

@@ -167,7 +167,10 @@ class StaticMapper:
 
         ``points_map`` (N, 3) m: the whole input sweep in bag order, deskewed into ``map``;
         ``times_ns`` (N,) int64 absolute time of each point; ``valid`` (N,) bool (default: the
-        finite points), invalid points get label 0; ``tracks``: this sweep's tracked objects
+        finite points), invalid points get label 0; with ``valid``, ``points_map`` (V, 3) and
+        ``times_ns`` (V,) may hold the valid points only (V = ``valid.sum()`` < N, in bag order:
+        what the pipeline has, so neither side spreads them into N rows and gathers them back;
+        a non-finite one among them is still left out); ``tracks``: this sweep's tracked objects
         (boxes and velocities in ``map``); ``T_map_lidar`` (4, 4): the sensor pose the sweep's
         rays leave from (its mid-sweep pose if at hand, else its start pose; without one the
         residual test skips this sweep); ``intensity`` (N,) optional; ``futures``: predicted
@@ -178,17 +181,29 @@ class StaticMapper:
         started, cpu = time.perf_counter(), time.thread_time()
         lap = time.thread_time()
         points_map = np.asarray(points_map, np.float64)[:, :3]
-        n = len(points_map)
+        times_ns = np.asarray(times_ns, np.int64)
         # one finiteness test on the coordinates' sum: a third of np.all(np.isfinite(...), axis=1)
         ok = np.isfinite(points_map[:, 0] + points_map[:, 1] + points_map[:, 2])
-        if valid is not None:
-            ok &= np.asarray(valid, bool)
-        idx = np.flatnonzero(ok)
-        times_ns = np.asarray(times_ns, np.int64)
-        if len(idx) == n:  # all valid: held as given, no copy (callers hand over fresh arrays)
+        n = len(points_map)
+        compact = valid is not None and len(valid) != n
+        if compact:  # the valid points only: idx[i] is row i's place in the sweep
+            valid = np.asarray(valid, bool)
+            idx = np.flatnonzero(valid)
+            if len(idx) != n or len(times_ns) != n:
+                raise ValueError(f"{n} points and {len(times_ns)} times for a sweep with {len(idx)} valid")
+            n = len(valid)
+            rows = None if ok.all() else np.flatnonzero(ok)
+            if rows is not None:
+                idx = idx[rows]
+        else:
+            if valid is not None:
+                ok &= np.asarray(valid, bool)
+            idx = np.flatnonzero(ok)
+            rows = None if len(idx) == n else idx
+        if rows is None:  # every row given is used: held as given, no copy (callers hand over fresh arrays)
             pts, t = points_map, times_ns
         else:  # np.take: rows gathered some 5x faster than by fancy indexing
-            pts, t = np.take(points_map, idx, axis=0), np.take(times_ns, idx)
+            pts, t = np.take(points_map, rows, axis=0), np.take(times_ns, rows)
         groups = group_by_voxel(pts, self.voxel_m)
         sums = groups.sums(pts)
         centroids = sums / np.maximum(groups.counts, 1)[:, None]
