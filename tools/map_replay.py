@@ -3,6 +3,7 @@ outputs' digest, variants' scores, and why dynamic points stay.
 
     python tools/map_replay.py capture SIM_DIR_OR_BAG CAPTURE [--frames 200] [--config CFG.yaml]
     python tools/map_replay.py replay CAPTURE [OUT] [--config CFG.yaml] [--repeat R] [--digest]
+                                      [--whole-sweeps]
     python tools/map_replay.py causes SIM_DIR CAPTURE [--config CFG.yaml]
     python tools/map_replay.py grid SIM_DIR CAPTURE ["key=value,..." ...] [--config CFG.yaml]
 
@@ -24,7 +25,9 @@ own per-stage means (:meth:`StaticMapper.timing_ms`). ``--repeat R`` replays R t
 the fastest replay (the least disturbed by other jobs); ``--digest`` prints a sha256 of the
 labels and of both maps, so that a faster mapper can be shown to give the very same outputs.
 With OUT it writes OUT/labels, static_map.pcd, raw_map.pcd and poses_tum.txt (the run's), so
-that ``rugslam eval map SIM_DIR OUT`` scores it.
+that ``rugslam eval map SIM_DIR OUT`` scores it. ``--whole-sweeps`` hands each sweep over as N
+rows (NaN where not valid), as the pipeline did before 9c1c574: for replays on older code
+(``PYTHONPATH`` at an older checkout's ``rugslam/``), whose mapper takes no valid-only sweeps.
 
 ``causes`` replays likewise and sorts every dynamic truth point that the mapper kept (and the
 ERASOR voxels they preserve) by why it stayed:
@@ -126,12 +129,15 @@ def _sweeps(cap: Path) -> Iterator[dict]:
             yield pickle.load(fh)
 
 
-def _mapper_args(rec: dict) -> tuple:
-    """StaticMapper.add_sweep's arguments from one captured sweep (as Pipeline._clean builds them)."""
+def _mapper_args(rec: dict, whole: bool = False) -> tuple:
+    """StaticMapper.add_sweep's arguments from one captured sweep, as Pipeline._clean builds them:
+    the valid points alone with their mask, or with ``whole`` N rows (NaN where not valid), as the
+    pipeline handed them over before 9c1c574 (for replays on an older mapper's code)."""
     valid = rec["valid"]
-    # the valid points only, as the pipeline hands them over (StaticMapper.add_sweep)
-    times = rec["stamp_ns"] + np.round(rec["rel_s"][valid].astype(np.float64) * NS_PER_S).astype(np.int64)
-    points = rec["points"][valid]
+    rel, points = rec["rel_s"], rec["points"]
+    if not whole:
+        rel, points = rel[valid], points[valid]
+    times = rec["stamp_ns"] + np.round(rel.astype(np.float64) * NS_PER_S).astype(np.int64)
     fut = None
     if rec["futures"] is not None:
         ids, step, sel = rec["futures"]
@@ -201,8 +207,16 @@ class Replay:
         return float(np.median(steady if len(steady) else ms)) if len(ms) else 0.0
 
 
-def replay(cap: Path, out: Path | None, mcfg: MappingConfig, voxel_m: float, explain: bool = False) -> Replay:
-    """Run a fresh mapper over a capture (writing OUT's labels and maps when ``out`` is given)."""
+def replay(
+    cap: Path,
+    out: Path | None,
+    mcfg: MappingConfig,
+    voxel_m: float,
+    explain: bool = False,
+    whole: bool = False,
+) -> Replay:
+    """Run a fresh mapper over a capture (writing OUT's labels and maps when ``out`` is given;
+    ``whole``: N-row sweeps, see :func:`_mapper_args`)."""
     mapper = (_Explaining if explain else StaticMapper)(mcfg, voxel_m)
     run = Replay(mapper)
     groups: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -231,7 +245,7 @@ def replay(cap: Path, out: Path | None, mcfg: MappingConfig, voxel_m: float, exp
         shutil.rmtree(out / "labels", ignore_errors=True)
         (out / "labels").mkdir(parents=True)
     for rec in _sweeps(cap):
-        done = timed(mapper.add_sweep, *_mapper_args(rec))
+        done = timed(mapper.add_sweep, *_mapper_args(rec, whole))
         if explain:
             p = mapper._pending[-1]
             groups[p.index] = (p.valid_idx, p.groups.inverse)
@@ -262,11 +276,13 @@ def digest(run: Replay) -> dict[str, str]:
     }
 
 
-def fastest(cap: Path, out: Path | None, mcfg: MappingConfig, voxel_m: float, repeat: int = 1) -> Replay:
+def fastest(
+    cap: Path, out: Path | None, mcfg: MappingConfig, voxel_m: float, repeat: int = 1, whole: bool = False
+) -> Replay:
     """The fastest (least total CPU) of ``repeat`` replays; OUT is written by the first only."""
     best = None
     for k in range(max(repeat, 1)):
-        run = replay(cap, out if k == 0 else None, mcfg, voxel_m)
+        run = replay(cap, out if k == 0 else None, mcfg, voxel_m, whole=whole)
         if best is None or sum(run.call_ms) < sum(best.call_ms):
             best = run
     return best
@@ -472,6 +488,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("out", type=Path, nargs="?", default=None, help="write labels and maps here")
     r.add_argument("--repeat", type=int, default=1, help="replays; the fastest is reported (default 1)")
     r.add_argument("--digest", action="store_true", help="also print sha256 of the labels and maps")
+    r.add_argument("--whole-sweeps", action="store_true",
+                   help="N-row sweeps (NaN where not valid): for a mapper before 9c1c574")  # fmt: skip
     k = sub.add_parser("causes", help="why the kept dynamic points stayed")
     k.add_argument("sim", type=Path)
     k.add_argument("capture", type=Path)
@@ -493,7 +511,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         mcfg, voxel_m = _mapping_config(a.config)
         if a.cmd == "replay":
-            print(summary(fastest(a.capture, a.out, mcfg, voxel_m, a.repeat), a.digest))
+            print(summary(fastest(a.capture, a.out, mcfg, voxel_m, a.repeat, a.whole_sweeps), a.digest))
         elif a.cmd == "grid":
             grid(a.sim, a.capture, a.variants or [""], mcfg, voxel_m)
         else:
