@@ -35,3 +35,6 @@ def test_replay_is_deterministic_and_matches_the_run(tmp_path_factory, tmp_path)
     text = map_replay.summary(first, digests=True)
     assert f"{SWEEPS} sweeps, mapper CPU ms per sweep: median" in text
     assert "sha256: labels " in text and "per stage" in text
+    # the work behind the times: the sweeps' valid points, as many as the run labelled used
+    used = np.mean([(lab != 0).sum() for lab in first.labels.values()])
+    assert f"per sweep (mean): {used:.0f} valid points" in text

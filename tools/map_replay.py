@@ -3,7 +3,7 @@ outputs' digest, variants' scores, and why dynamic points stay.
 
     python tools/map_replay.py capture SIM_DIR_OR_BAG CAPTURE [--frames 200] [--config CFG.yaml]
     python tools/map_replay.py replay CAPTURE [OUT] [--config CFG.yaml] [--repeat R] [--digest]
-                                      [--whole-sweeps]
+                                      [--whole-sweeps] [--cprofile K]
     python tools/map_replay.py causes SIM_DIR CAPTURE [--config CFG.yaml]
     python tools/map_replay.py grid SIM_DIR CAPTURE ["key=value,..." ...] [--config CFG.yaml]
 
@@ -23,7 +23,9 @@ median over the calls that committed one sweep (one sweep taken and one decided:
 state) and the mean (every call's time, ``finish`` included, over the sweeps), and the mapper's
 own per-stage means (:meth:`StaticMapper.timing_ms`). ``--repeat R`` replays R times and reports
 the fastest replay (the least disturbed by other jobs); ``--digest`` prints a sha256 of the
-labels and of both maps, so that a faster mapper can be shown to give the very same outputs.
+labels and of both maps, so that a faster mapper can be shown to give the very same outputs;
+``--cprofile K`` prints cProfile's K functions with the most own time (its overhead inflates the
+times). The work behind the times is printed too: valid points, residual candidates.
 With OUT it writes OUT/labels, static_map.pcd, raw_map.pcd and poses_tum.txt (the run's), so
 that ``rugslam eval map SIM_DIR OUT`` scores it. ``--whole-sweeps`` hands each sweep over as N
 rows (NaN where not valid), as the pipeline did before 9c1c574: for replays on older code
@@ -54,8 +56,10 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
+import cProfile
 import hashlib
 import pickle
+import pstats
 import shutil
 import sys
 import time
@@ -296,6 +300,14 @@ def summary(run: Replay, digests: bool = False) -> str:
         f"mean {run.mean_ms:.2f} (thread CPU time of its calls)",
         f"per stage (mean CPU ms per committed sweep): {stages}",
     ]
+    c = run.mapper.counts
+    if c:  # the work behind the times (SweepCounts of the committed sweeps)
+        lines.append(
+            f"per sweep (mean): {np.mean([x.points for x in c]):.0f} valid points, "
+            f"{np.mean([x.candidates for x in c]):.0f} residual candidates tested for free space, "
+            f"{np.mean([x.by_tracks for x in c]):.0f} points removed by tracks, "
+            f"{np.mean([x.by_residual for x in c]):.0f} by the residual test"
+        )
     if digests:
         lines.append("sha256: " + ", ".join(f"{k} {v}" for k, v in digest(run).items()))
     return "\n".join(lines)
@@ -488,6 +500,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("out", type=Path, nargs="?", default=None, help="write labels and maps here")
     r.add_argument("--repeat", type=int, default=1, help="replays; the fastest is reported (default 1)")
     r.add_argument("--digest", action="store_true", help="also print sha256 of the labels and maps")
+    r.add_argument("--cprofile", type=int, default=0, metavar="K",
+                   help="also print cProfile's K functions with the most own time")  # fmt: skip
     r.add_argument("--whole-sweeps", action="store_true",
                    help="N-row sweeps (NaN where not valid): for a mapper before 9c1c574")  # fmt: skip
     k = sub.add_parser("causes", help="why the kept dynamic points stayed")
@@ -511,7 +525,15 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         mcfg, voxel_m = _mapping_config(a.config)
         if a.cmd == "replay":
-            print(summary(fastest(a.capture, a.out, mcfg, voxel_m, a.repeat, a.whole_sweeps), a.digest))
+            profiler = cProfile.Profile() if a.cprofile else None
+            if profiler is not None:
+                profiler.enable()
+            run = fastest(a.capture, a.out, mcfg, voxel_m, a.repeat, a.whole_sweeps)
+            if profiler is not None:
+                profiler.disable()
+            print(summary(run, a.digest))
+            if profiler is not None:
+                pstats.Stats(profiler).sort_stats("tottime").print_stats(a.cprofile)
         elif a.cmd == "grid":
             grid(a.sim, a.capture, a.variants or [""], mcfg, voxel_m)
         else:
