@@ -167,7 +167,10 @@ class StaticMapper:
 
         ``points_map`` (N, 3) m: the whole input sweep in bag order, deskewed into ``map``;
         ``times_ns`` (N,) int64 absolute time of each point; ``valid`` (N,) bool (default: the
-        finite points), invalid points get label 0; ``tracks``: this sweep's tracked objects
+        finite points), invalid points get label 0; with ``valid``, ``points_map`` (V, 3) and
+        ``times_ns`` (V,) may hold the valid points only (V = ``valid.sum()`` < N, in bag order:
+        what the pipeline has, so neither side spreads them into N rows and gathers them back;
+        a non-finite one among them is still left out); ``tracks``: this sweep's tracked objects
         (boxes and velocities in ``map``); ``T_map_lidar`` (4, 4): the sensor pose the sweep's
         rays leave from (its mid-sweep pose if at hand, else its start pose; without one the
         residual test skips this sweep); ``intensity`` (N,) optional; ``futures``: predicted
@@ -178,17 +181,29 @@ class StaticMapper:
         started, cpu = time.perf_counter(), time.thread_time()
         lap = time.thread_time()
         points_map = np.asarray(points_map, np.float64)[:, :3]
-        n = len(points_map)
+        times_ns = np.asarray(times_ns, np.int64)
         # one finiteness test on the coordinates' sum: a third of np.all(np.isfinite(...), axis=1)
         ok = np.isfinite(points_map[:, 0] + points_map[:, 1] + points_map[:, 2])
-        if valid is not None:
-            ok &= np.asarray(valid, bool)
-        idx = np.flatnonzero(ok)
-        times_ns = np.asarray(times_ns, np.int64)
-        if len(idx) == n:  # all valid: held as given, no copy (callers hand over fresh arrays)
+        n = len(points_map)
+        compact = valid is not None and len(valid) != n
+        if compact:  # the valid points only: idx[i] is row i's place in the sweep
+            valid = np.asarray(valid, bool)
+            idx = np.flatnonzero(valid)
+            if len(idx) != n or len(times_ns) != n:
+                raise ValueError(f"{n} points and {len(times_ns)} times for a sweep with {len(idx)} valid")
+            n = len(valid)
+            rows = None if ok.all() else np.flatnonzero(ok)
+            if rows is not None:
+                idx = idx[rows]
+        else:
+            if valid is not None:
+                ok &= np.asarray(valid, bool)
+            idx = np.flatnonzero(ok)
+            rows = None if len(idx) == n else idx
+        if rows is None:  # every row given is used: held as given, no copy (callers hand over fresh arrays)
             pts, t = points_map, times_ns
         else:  # np.take: rows gathered some 5x faster than by fancy indexing
-            pts, t = np.take(points_map, idx, axis=0), np.take(times_ns, idx)
+            pts, t = np.take(points_map, rows, axis=0), np.take(times_ns, rows)
         groups = group_by_voxel(pts, self.voxel_m)
         sums = groups.sums(pts)
         centroids = sums / np.maximum(groups.counts, 1)[:, None]
@@ -198,7 +213,9 @@ class StaticMapper:
             stamp = int(np.median(t)) if len(t) else 0
             self.free.add(index, centroids, np.asarray(T_map_lidar, float)[:3, 3], stamp)
         lap = self._lap("range_image", lap)
-        inten = None if intensity is None else np.take(np.asarray(intensity, np.float64), idx)
+        inten = None
+        if intensity is not None:  # the valid rows first, then float64 (a float32 widens exactly)
+            inten = np.take(np.asarray(intensity), idx).astype(np.float64, copy=False)
         if boxes is not None and self.cfg.detection_min_score is not None:
             boxes = np.asarray(boxes, np.float64).reshape(-1, 7)
         else:
@@ -299,7 +316,11 @@ class StaticMapper:
         return p.index, labels
 
     def _by_tracks(self, p: _Pending) -> np.ndarray:
-        """Per valid point: inside some track's box at the point's own time."""
+        """Per valid point: inside some track's box at the point's own time.
+
+        The candidate tracks' boxes are computed in two batches (:meth:`TrackBoxes.boxes_of`):
+        each track's at the sweep's start, middle and end, for a coarse search of the sweep's
+        voxels near it, then at every distinct time of its nearby points, for the exact test."""
         dyn = np.zeros(len(p.points), bool)
         if len(p.points) == 0:
             return dyn
@@ -307,9 +328,16 @@ class StaticMapper:
         mid = (t0 + t1) // 2
         half_s = (t1 - t0) / 2 / NS_PER_S
         reach = np.sqrt(3) * self.voxel_m
-        for h in self.tracks.candidates(t0, t1):
-            box, margin, valid = self.tracks.boxes_at(h, np.array([t0, mid, t1]))
-            if not valid.any():
+        cands = self.tracks.candidates(t0, t1)
+        if not cands:
+            return dyn
+        three = np.tile(np.array([t0, mid, t1], np.int64), len(cands))
+        box3, margin3, valid3 = self.tracks.boxes_of(cands, np.arange(0, 3 * len(cands) + 1, 3), three)
+        tracks, members, times, at = [], [], [], []
+        n_times = 0
+        for i, h in enumerate(cands):
+            box, margin = box3[3 * i : 3 * i + 3], margin3[3 * i : 3 * i + 3]
+            if not valid3[3 * i : 3 * i + 3].any():
                 continue
             # coarse: voxels near the box over the sweep's time span, then exact per point
             speed = float(np.linalg.norm(h.velocities[-1][:2]))
@@ -317,19 +345,26 @@ class StaticMapper:
             r += float(np.linalg.norm(box[0, :2] - box[2, :2]))
             zlo = box[:, 2].min() - box[1, 6] / 2 - self.cfg.floor_margin_m - reach
             zhi = box[:, 2].max() + box[1, 6] / 2 + margin.max() + reach
-            members = self._near(p, box[1, 0], box[1, 1], r, zlo, zhi)
-            if len(members) == 0:
+            near = self._near(p, box[1, 0], box[1, 1], r, zlo, zhi)
+            if len(near) == 0:
                 continue
-            members = members[~dyn[members]]
             # the box at each point's own time, computed once per distinct time: a sweep's
             # points share its columns' firing times (some 100 among an object's thousands)
-            t = p.times_ns[members]
-            times = np.unique(t)  # a plain sort, then the inverse by bisection: no argsort
-            at = np.searchsorted(times, t)
-            boxes, margins, ok = self.tracks.boxes_at(h, times)
-            pts = np.take(p.points, members, axis=0)
-            inside = ok[at] & points_in_boxes(pts, boxes, margins, self.cfg.floor_margin_m, which=at)
-            dyn[members[inside]] = True
+            t = p.times_ns[near]
+            distinct = np.unique(t)  # a plain sort, then the inverse by bisection: no argsort
+            tracks.append(h)
+            members.append(near)
+            times.append(distinct)
+            at.append(np.searchsorted(distinct, t) + n_times)
+            n_times += len(distinct)
+        if not tracks:
+            return dyn
+        starts = np.concatenate([[0], np.cumsum([len(t) for t in times])])
+        boxes, margins, ok = self.tracks.boxes_of(tracks, starts, np.concatenate(times))
+        members_all, at_all = np.concatenate(members), np.concatenate(at)
+        pts = np.take(p.points, members_all, axis=0)
+        inside = ok[at_all] & points_in_boxes(pts, boxes, margins, self.cfg.floor_margin_m, which=at_all)
+        dyn[members_all[inside]] = True
         return dyn
 
     def _near(
@@ -374,8 +409,9 @@ class StaticMapper:
             return out, 0
         newest = None if c.free_future_sweeps is None else p.index + c.free_future_sweeps
         free, veto = self.free.votes(
-            p.centroids[cand], p.index, c.free_margin_m, c.free_margin_per_m, c.occupied_veto_s, newest
-        )
+            p.centroids[cand], p.index, c.free_margin_m, c.free_margin_per_m, c.occupied_veto_s, newest,
+            veto_min_free=c.min_free_sweeps,
+        )  # fmt: skip
         out[cand] = (free >= c.min_free_sweeps) & ~veto
         return out, len(cand)
 
