@@ -358,6 +358,7 @@ def read_tracks(path: str | Path, sweep_stamps_ns: np.ndarray) -> list[TrackRepo
         stamps = np.array([int(r[0]) for r in rows], np.int64)
         ids = np.array([int(r[1]) for r in rows], np.int64)
         classes = np.array([_class_id(r[2]) for r in rows], np.int64)
+        coasting = np.array([r[3] == "coasting" for r in rows], bool)
         num = np.array([[float(v) for v in r[4:15]] for r in rows], float).reshape(-1, 11)
     except (ValueError, IndexError) as exc:
         raise ResultsError(f"{path}: malformed row ({exc})") from None
@@ -367,6 +368,7 @@ def read_tracks(path: str | Path, sweep_stamps_ns: np.ndarray) -> list[TrackRepo
     boxes = np.column_stack([num[:, 0:3], num[:, 6], num[:, 3:6]])  # x y z yaw l w h
     order = np.argsort(stamps, kind="stable")
     stamps, ids, classes, boxes, num = stamps[order], ids[order], classes[order], boxes[order], num[order]
+    coasting = coasting[order]
     bounds = np.searchsorted(stamps, sweep_stamps_ns, side="left"), np.searchsorted(
         stamps, sweep_stamps_ns, side="right"
     )
@@ -376,6 +378,7 @@ def read_tracks(path: str | Path, sweep_stamps_ns: np.ndarray) -> list[TrackRepo
             TrackReport(
                 int(stamp), ids[lo:hi], boxes[lo:hi], num[lo:hi, 7:10], num[lo:hi, 10], classes[lo:hi],
                 np.full((hi - lo, 4), np.nan),  # tracks.csv keeps no image boxes
+                coasting[lo:hi],
             )
         )  # fmt: skip
     return out

@@ -79,6 +79,9 @@ def test_objects_at_is_the_sweeps_tracks_read_back_or_in_memory(run, loaded):
     objects = loaded.objects_at(t)
     same = run.results.objects_at(t)
     assert [o.class_id for o in objects] == memory.classes.tolist() == [o.class_id for o in same]
+    # the tracking / coasting state round-trips through tracks.csv's state column
+    for mem, back in zip(run.results.tracks, loaded.tracks, strict=True):
+        assert back.states() == mem.states()
     for o, box, v in zip(objects, memory.boxes, memory.velocities, strict=True):
         assert o.stamp_ns == t
         assert np.allclose(o.box.as_row(), box, atol=2e-3)  # tracks.csv keeps mm

@@ -160,7 +160,8 @@ def scenario(
     frames = matched_sweeps(run.trajectory.stamps_ns, truth.stamps_ns, out)
     truth_run = truth_on(truth, frames)
     row: dict = {"ate_m": scores.trajectory.ate.rmse, "sweeps": scores.sweeps}
-    ours = score(truth_run, aligned_reports([r.measured() for r in run.tracks], a)).paper
+    # every row of tracks.csv, coasting ones too, as `rugslam eval run` scores them
+    ours = score(truth_run, aligned_reports(run.tracks, a)).paper
     ab3 = score(
         truth_run, aligned_reports(ab3dmot_reports(_load(cache), list(run.trajectory.poses), cfg), a)
     ).paper
