@@ -35,14 +35,20 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from rugslam.config import CameraDetectionConfig
 from rugslam.io.weights import save_weights
-from rugslam.objects.detection.camera.centernet import NECK, STRIDE, WIDTHS, build_network
+from rugslam.objects.detection.camera.centernet import NECK, STRIDE, WIDTHS, build_network, decode
+from rugslam.objects.detection.camera.detections import ImageDetections, clip_boxes, nms_per_class
+from rugslam.objects.detection.camera.scoring import ImageScore
 from rugslam.objects.detection.camera.shipped import CLASS_NAMES, DEFAULT_WEIGHTS, load_network
 from rugslam.sim.appearance import actor_colours
 from rugslam.sim.camera import Camera
 from rugslam.sim.scenario import load_scenario
 from rugslam.sim.simulator import build, stream
 from rugslam.types import SemanticClass
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from train_cluster_classifier import crowd_scenario  # noqa: E402
 
 TRAINING = ("sim03", "sim04", "sim05", "sim06", "sim07")
 INPUT_W, INPUT_H = 320, 240
@@ -53,10 +59,19 @@ TROLLEY_WEIGHT = 6.0
 CLASS_INDEX = {int(SemanticClass.PERSON): 0, int(SemanticClass.TROLLEY): 1}
 
 
+def training_scenario(name: str):
+    """The Scenario of a training name: ``simNN`` as shipped, ``crowdNN`` simNN's crowd variant
+    (tools/train_cluster_classifier.crowd_scenario: the same seed and world, 30 pedestrians and
+    12 trolleys closer to the route) with its camera on."""
+    if name.startswith("crowd"):
+        return crowd_scenario(name.replace("crowd", "sim"), camera=True)
+    return load_scenario(name)
+
+
 def render_scenario(name: str, every_s: float, variants: int) -> tuple[np.ndarray, np.ndarray]:
-    """Images (N, 240, 320, 3) uint8 of one scenario and its boxes (K, 6): image, class index,
-    u_min, v_min, u_max, v_max in network px."""
-    sim = build(load_scenario(name))
+    """Images (N, 240, 320, 3) uint8 of one training scenario (see :func:`training_scenario`)
+    and its boxes (K, 6): image, class index, u_min, v_min, u_max, v_max in network px."""
+    sim = build(training_scenario(name))
     seed = sim.scenario.seed
     cameras = [sim.camera] + [
         Camera(sim.scenario.sensors.camera, sim.rig.T_base_camera,
@@ -80,10 +95,11 @@ def render_scenario(name: str, every_s: float, variants: int) -> tuple[np.ndarra
     return np.stack(images), np.array(rows, np.float32).reshape(-1, 6)
 
 
-def dataset(work: Path, every_s: float, variants: int) -> tuple[np.ndarray, np.ndarray]:
-    """All training scenarios' images and boxes (box column 0 indexes the joined images), cached."""
+def dataset(work: Path, names: list[str], every_s: float, variants: int) -> tuple[np.ndarray, np.ndarray]:
+    """The named training scenarios' images and boxes (box column 0 indexes the joined images),
+    each rendered once and cached in ``work``."""
     images, boxes, offset = [], [], 0
-    for name in TRAINING:
+    for name in names:
         cache = work / f"{name}_every{every_s:g}_v{variants}.npz"
         if not cache.is_file():
             t0 = time.process_time()
@@ -159,8 +175,74 @@ def focal_loss(logits, gt):
     return (pos_loss.sum() + neg_loss.sum()) / pos.sum().clamp(min=1.0)
 
 
+def predict(net, image: np.ndarray, min_score: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Boxes (K, 4) network px, scores (K,) and class indices (K,) of one cached 320 x 240 image,
+    decoded, clipped and suppressed as the shipped detector does (its input is already this size)."""
+    import torch
+
+    cfg = CameraDetectionConfig()
+    with torch.inference_mode():
+        out = net(torch.from_numpy(image.transpose(2, 0, 1)[None].astype(np.float32) / 255.0))
+    heat = torch.sigmoid(out["heat"][0]).numpy()
+    b, sc, c = decode(heat, out["size"][0].numpy(), out["offset"][0].numpy(), min_score)
+    dets = nms_per_class(ImageDetections(clip_boxes(b, INPUT_W, INPUT_H), sc, c), cfg.nms_iou)
+    return dets.boxes, dets.scores, dets.classes
+
+
+def evaluate(net, images: np.ndarray, boxes: np.ndarray, curve_score: float = 0.05) -> dict:
+    """Held-out scores of the network on cached images and their boxes (K, 6): AP at 2D IoU 0.5
+    per class (every true box must be found, as bench_camera's "all visible"), and per class the
+    score threshold of the best F1 with its recall and false positives per image."""
+    net.eval()
+    acc = [ImageScore(0.5) for _ in CLASS_NAMES]
+    for k, image in enumerate(images):
+        b, sc, c = predict(net, image, curve_score)
+        here = boxes[boxes[:, 0] == k]
+        for ci, a in enumerate(acc):
+            gt = here[here[:, 1] == ci, 2:]
+            a.add(b[c == ci], sc[c == ci], gt, np.ones(len(gt), bool))
+    out: dict = {}
+    for name, a in zip(CLASS_NAMES, acc, strict=True):
+        best = (-1.0, 0.0)
+        for t in np.arange(0.1, 0.75, 0.05):
+            r = a.recall(t)
+            tp = r * a.positives
+            fp = a.false_positives_per_image(t) * a.images
+            f1 = 2 * tp / max(2 * tp + fp + (a.positives - tp), 1e-9)
+            best = max(best, (f1, round(float(t), 2)))
+        out[name] = {
+            "ap50": round(a.ap(), 4), "positives": a.positives, "best_f1": round(best[0], 4),
+            "best_f1_score": best[1], "recall_at_best": round(a.recall(best[1]), 4),
+            "fp_per_image_at_best": round(a.false_positives_per_image(best[1]), 4),
+        }  # fmt: skip
+    net.train()
+    return out
+
+
+def draw(net, images: np.ndarray, boxes: np.ndarray, folder: Path, every: int, min_score: float) -> None:
+    """PNGs of every ``every``-th image: true boxes thin white, detections coloured by class
+    (person green, trolley orange) with their scores, at twice the network size."""
+    folder.mkdir(parents=True, exist_ok=True)
+    colour = {0: (0, 255, 0), 1: (0, 140, 255)}  # BGR
+    for k in range(0, len(images), every):
+        bgr = cv2.resize(images[k][:, :, ::-1], (2 * INPUT_W, 2 * INPUT_H), interpolation=cv2.INTER_NEAREST)
+        for _, _c, *box in boxes[boxes[:, 0] == k]:
+            u0, v0, u1, v1 = (2 * np.asarray(box)).astype(int)
+            cv2.rectangle(bgr, (u0, v0), (u1, v1), (255, 255, 255), 1)
+        b, sc, c = predict(net, images[k], min_score)
+        for box, score, ci in zip(b, sc, c, strict=True):
+            u0, v0, u1, v1 = (2 * box).astype(int)
+            cv2.rectangle(bgr, (u0, v0), (u1, v1), colour[int(ci)], 2)
+            cv2.putText(bgr, f"{score:.2f}", (u0, max(v0 - 3, 10)), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                        colour[int(ci)], 1)  # fmt: skip
+        cv2.imwrite(str(folder / f"{k:04d}.png"), bgr)
+
+
 def train(images: np.ndarray, boxes: np.ndarray, steps: int, batch: int, lr: float, seed: int,
-          max_minutes: float, init: Path | None = None) -> tuple[object, dict]:  # fmt: skip
+          max_minutes: float, init: Path | None = None, held_out: tuple[np.ndarray, np.ndarray] | None = None,
+          eval_every: int = 1000) -> tuple[object, dict]:  # fmt: skip
+    """The trained network (eval mode) and what its training was; with ``held_out`` (images,
+    boxes) the held-out scores every ``eval_every`` steps and at the end (CPU time not counted)."""
     import torch
 
     torch.manual_seed(seed)
@@ -177,10 +259,10 @@ def train(images: np.ndarray, boxes: np.ndarray, steps: int, batch: int, lr: flo
     weight /= weight.sum()
     h, w = -(-INPUT_H // STRIDE), -(-INPUT_W // STRIDE)
     t0 = time.process_time()
-    done, recent = 0, []
+    done, recent, history, eval_cpu = 0, [], [], 0.0
     net.train()
     for step in range(steps):
-        if time.process_time() - t0 > 60 * max_minutes:
+        if time.process_time() - t0 - eval_cpu > 60 * max_minutes:
             print(f"stopped at the budget: {max_minutes} CPU min, step {step} of {steps}", flush=True)
             break
         pick = rng.choice(len(images), batch, p=weight)
@@ -206,15 +288,23 @@ def train(images: np.ndarray, boxes: np.ndarray, steps: int, batch: int, lr: flo
         if done % 100 == 0:
             m = np.mean(recent[-100:], axis=0)
             print(f"step {done}: loss {m[0]:.3f} (heat {m[1]:.3f}, size {m[2]:.3f}, offset {m[3]:.3f}), "
-                  f"{(time.process_time() - t0) / 60:.1f} CPU min", flush=True)  # fmt: skip
+                  f"{(time.process_time() - t0 - eval_cpu) / 60:.1f} CPU min", flush=True)  # fmt: skip
+        if held_out is not None and (done % eval_every == 0 or done == steps):
+            e0 = time.process_time()
+            history.append({"step": done, **evaluate(net, *held_out)})
+            eval_cpu += time.process_time() - e0
+            print(f"held out at step {done}: {json.dumps(history[-1])}", flush=True)
     info = {
         "steps": done,
         "batch": batch,
         "lr": lr,
         "seed": seed,
-        "cpu_minutes": round((time.process_time() - t0) / 60, 2),
+        # training alone: the held-out evaluations' CPU time is not in it
+        "cpu_minutes": round((time.process_time() - t0 - eval_cpu) / 60, 2),
         "final_loss": float(np.mean(recent[-100:], axis=0)[0]) if recent else None,
     }
+    if history:
+        info["held_out_history"] = history
     return net.eval(), info
 
 
@@ -232,18 +322,28 @@ def main() -> int:
     ap.add_argument("--threads", type=int, default=1, help="torch threads (a second mostly spins when busy)")
     ap.add_argument("--max-minutes", type=float, default=35.0, help="CPU minutes of training at most")
     ap.add_argument("--init", type=Path, help="start from these weights (their JSON's history is kept)")
+    ap.add_argument("--crowd", action="store_true", help="also the crowd variants (crowdNN)")
+    ap.add_argument("--hold-out", choices=TRAINING, help="score on it, train without it")
+    ap.add_argument("--eval-every", type=int, default=1000, help="steps between held-out scores")
+    ap.add_argument("--draw", type=Path, help="PNGs of the held-out images' detections here")
     args = ap.parse_args()
     import torch
 
     torch.set_num_threads(args.threads)
     args.work.mkdir(parents=True, exist_ok=True)
+    scenarios = [n for n in TRAINING if n != args.hold_out]
+    names = scenarios + ([n.replace("sim", "crowd") for n in scenarios] if args.crowd else [])
     t0 = time.process_time()
-    images, boxes = dataset(args.work, args.every_s, args.variants)
+    images, boxes = dataset(args.work, names, args.every_s, args.variants)
+    held = dataset(args.work, [args.hold_out], args.every_s, args.variants) if args.hold_out else None
     render_min = (time.process_time() - t0) / 60
     counts = {c: int((boxes[:, 1] == k).sum()) for k, c in enumerate(CLASS_NAMES)}
     print(f"{len(images)} images, boxes {counts}", flush=True)
     before = json.loads(args.init.with_suffix(".json").read_text()) if args.init else None
-    net, info = train(images, boxes, args.steps, args.batch, args.lr, args.seed, args.max_minutes, args.init)
+    net, info = train(images, boxes, args.steps, args.batch, args.lr, args.seed, args.max_minutes, args.init,
+                      held, args.eval_every)  # fmt: skip
+    if args.draw and held is not None:
+        draw(net, *held, args.draw, every=10, min_score=CameraDetectionConfig().min_score)
     if before is not None:  # the whole history: earlier rounds, then this one
         info["earlier_rounds"] = before.get("earlier_rounds", []) + [
             {k: before.get(k) for k in ("steps", "batch", "lr", "seed", "cpu_minutes")}
@@ -257,7 +357,9 @@ def main() -> int:
         "stride": STRIDE,
         "input_width_px": INPUT_W,
         "input_height_px": INPUT_H,
-        "trained_on": list(TRAINING),
+        "trained_on": scenarios,
+        "crowd_variants": args.crowd,
+        "held_out": args.hold_out,
         "images": len(images),
         "boxes": counts,
         "every_s": args.every_s,

@@ -55,14 +55,17 @@ _CLASS_INDEX = {int(SemanticClass.PERSON): CLASS_NAMES.index("person"), int(Sema
 CROWD_PERSONS, CROWD_TROLLEYS, CROWD_SPREAD_M = 30, 12, (1.0, 20.0)
 
 
-def crowd_scenario(scenario: str):
-    """The crowd variant (a Scenario named ``crowdNN``) of a training scenario ``simNN``."""
+def crowd_scenario(scenario: str, camera: bool = False):
+    """The crowd variant (a Scenario named ``crowdNN``) of a training scenario ``simNN``; with
+    ``camera`` its camera stays as the scenario has it (the camera detector's training images)."""
     from rugslam.sim.scenario import load_scenario
 
     base = load_scenario(scenario)
     actors = base.actors.model_copy(
         update={"persons": CROWD_PERSONS, "trolleys": CROWD_TROLLEYS, "spread_m": CROWD_SPREAD_M}
     )
+    if camera:
+        return base.model_copy(update={"name": scenario.replace("sim", "crowd"), "actors": actors})
     camera = base.sensors.camera.model_copy(update={"enabled": False})
     sensors = base.sensors.model_copy(update={"camera": camera})
     name = scenario.replace("sim", "crowd")
