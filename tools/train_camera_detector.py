@@ -56,6 +56,8 @@ INPUT_W, INPUT_H = 320, 240
 MIN_SIGMA = 0.6
 #: How much more often an image that shows a trolley is drawn for a batch.
 TROLLEY_WEIGHT = 6.0
+#: Chance that a training image is rolled about its centre, and the most roll (deg) either way.
+ROLL_PROBABILITY, MAX_ROLL_DEG = 0.5, 25.0
 CLASS_INDEX = {int(SemanticClass.PERSON): 0, int(SemanticClass.TROLLEY): 1}
 
 
@@ -117,17 +119,26 @@ def dataset(work: Path, names: list[str], every_s: float, variants: int) -> tupl
 
 
 def augment(rgb: np.ndarray, boxes: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """A randomly flipped, zoomed and recoloured copy of one image and its boxes (K, 5) cls + px."""
+    """A randomly zoomed, rolled, flipped and recoloured copy of one image and its boxes (K, 5)
+    cls + px."""
     h, w = rgb.shape[:2]
     boxes = boxes.copy()
+    M = np.eye(3)
     if rng.random() < 0.5:  # zoom in: a crop of 60-100 % of the image, scaled back up
         s = rng.uniform(0.6, 1.0)
-        cw, ch = w * s, h * s
-        x0, y0 = rng.uniform(0, w - cw), rng.uniform(0, h - ch)
-        M = np.array([[1 / s, 0, -x0 / s], [0, 1 / s, -y0 / s]])
-        rgb = cv2.warpAffine(rgb, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-        boxes[:, [1, 3]] = (boxes[:, [1, 3]] - x0) / s
-        boxes[:, [2, 4]] = (boxes[:, [2, 4]] - y0) / s
+        x0, y0 = rng.uniform(0, w * (1 - s)), rng.uniform(0, h * (1 - s))
+        M = np.array([[1 / s, 0, -x0 / s], [0, 1 / s, -y0 / s], [0, 0, 1]])
+    if rng.random() < ROLL_PROBABILITY:
+        # the robot rolls on rugged ground and the camera with it: people lean in the picture.
+        # A box's truth is the bounding box of its 3D box's corners, so a rolled box becomes the
+        # bounding box of its rolled corners (larger than the rolled actor, as the truth is).
+        roll = cv2.getRotationMatrix2D((w / 2, h / 2), rng.uniform(-MAX_ROLL_DEG, MAX_ROLL_DEG), 1.0)
+        M = np.vstack([roll, [0, 0, 1]]) @ M
+    if not np.allclose(M, np.eye(3)):
+        rgb = cv2.warpAffine(rgb, M[:2], (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        corners = boxes[:, [1, 2, 3, 2, 3, 4, 1, 4]].reshape(-1, 4, 2)  # (K, 4 corners, u v)
+        moved = corners @ M[:2, :2].T + M[:2, 2]
+        boxes[:, 1:3], boxes[:, 3:5] = moved.min(axis=1), moved.max(axis=1)
         cx, cy = (boxes[:, 1] + boxes[:, 3]) / 2, (boxes[:, 2] + boxes[:, 4]) / 2
         boxes = boxes[(cx >= 0) & (cx <= w - 1) & (cy >= 0) & (cy <= h - 1)]
         boxes[:, [1, 3]] = np.clip(boxes[:, [1, 3]], 0, w - 1)
