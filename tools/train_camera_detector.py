@@ -97,10 +97,12 @@ def render_scenario(name: str, every_s: float, variants: int) -> tuple[np.ndarra
     return np.stack(images), np.array(rows, np.float32).reshape(-1, 6)
 
 
-def dataset(work: Path, names: list[str], every_s: float, variants: int) -> tuple[np.ndarray, np.ndarray]:
-    """The named training scenarios' images and boxes (box column 0 indexes the joined images),
-    each rendered once and cached in ``work``."""
-    images, boxes, offset = [], [], 0
+def dataset(
+    work: Path, names: list[str], every_s: float, variants: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The named training scenarios' images, boxes (box column 0 indexes the joined images) and
+    each image's index in ``names``; each scenario rendered once and cached in ``work``."""
+    images, boxes, source, offset = [], [], [], 0
     for name in names:
         cache = work / f"{name}_every{every_s:g}_v{variants}.npz"
         if not cache.is_file():
@@ -114,8 +116,9 @@ def dataset(work: Path, names: list[str], every_s: float, variants: int) -> tupl
         bx[:, 0] += offset
         images.append(data["images"])
         boxes.append(bx)
+        source.append(np.full(len(data["images"]), len(source)))
         offset += len(data["images"])
-    return np.concatenate(images), np.concatenate(boxes)
+    return np.concatenate(images), np.concatenate(boxes), np.concatenate(source)
 
 
 def augment(rgb: np.ndarray, boxes: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -251,9 +254,10 @@ def draw(net, images: np.ndarray, boxes: np.ndarray, folder: Path, every: int, m
 
 def train(images: np.ndarray, boxes: np.ndarray, steps: int, batch: int, lr: float, seed: int,
           max_minutes: float, init: Path | None = None, held_out: tuple[np.ndarray, np.ndarray] | None = None,
-          eval_every: int = 1000) -> tuple[object, dict]:  # fmt: skip
+          eval_every: int = 1000, crowd: np.ndarray | None = None) -> tuple[object, dict]:  # fmt: skip
     """The trained network (eval mode) and what its training was; with ``held_out`` (images,
-    boxes) the held-out scores every ``eval_every`` steps and at the end (CPU time not counted)."""
+    boxes) the held-out scores every ``eval_every`` steps and at the end (CPU time not counted).
+    ``crowd`` (N,) bool marks crowd-variant images (never drawn more often for a trolley)."""
     import torch
 
     torch.manual_seed(seed)
@@ -264,9 +268,12 @@ def train(images: np.ndarray, boxes: np.ndarray, steps: int, batch: int, lr: flo
     opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=1e-5)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=0.05)
     per_image = [boxes[boxes[:, 0] == k, 1:] for k in range(len(images))]
-    # trolleys are rare (one per scenario, often out of view): images showing one are drawn
-    # TROLLEY_WEIGHT times as often
-    weight = np.array([TROLLEY_WEIGHT if (b[:, 0] == 1).any() else 1.0 for b in per_image])
+    # trolleys are rare in the scenarios (one each, often out of view): images showing one are
+    # drawn TROLLEY_WEIGHT times as often; not in the crowds, where most images show one (else
+    # the crowds would be most of every batch, and few actors in view is the common case)
+    crowd = np.zeros(len(images), bool) if crowd is None else crowd
+    has_trolley = np.array([(b[:, 0] == 1).any() for b in per_image])
+    weight = np.where(has_trolley & ~crowd, TROLLEY_WEIGHT, 1.0)
     weight /= weight.sum()
     h, w = -(-INPUT_H // STRIDE), -(-INPUT_W // STRIDE)
     t0 = time.process_time()
@@ -345,14 +352,15 @@ def main() -> int:
     scenarios = [n for n in TRAINING if n != args.hold_out]
     names = scenarios + ([n.replace("sim", "crowd") for n in scenarios] if args.crowd else [])
     t0 = time.process_time()
-    images, boxes = dataset(args.work, names, args.every_s, args.variants)
-    held = dataset(args.work, [args.hold_out], args.every_s, args.variants) if args.hold_out else None
+    images, boxes, source = dataset(args.work, names, args.every_s, args.variants)
+    crowd = np.array([names[k].startswith("crowd") for k in source])
+    held = dataset(args.work, [args.hold_out], args.every_s, args.variants)[:2] if args.hold_out else None
     render_min = (time.process_time() - t0) / 60
     counts = {c: int((boxes[:, 1] == k).sum()) for k, c in enumerate(CLASS_NAMES)}
-    print(f"{len(images)} images, boxes {counts}", flush=True)
+    print(f"{len(images)} images ({int(crowd.sum())} of crowds), boxes {counts}", flush=True)
     before = json.loads(args.init.with_suffix(".json").read_text()) if args.init else None
     net, info = train(images, boxes, args.steps, args.batch, args.lr, args.seed, args.max_minutes, args.init,
-                      held, args.eval_every)  # fmt: skip
+                      held, args.eval_every, crowd)  # fmt: skip
     if args.draw and held is not None:
         draw(net, *held, args.draw, every=10, min_score=CameraDetectionConfig().min_score)
     if before is not None:  # the whole history: earlier rounds, then this one
