@@ -5,21 +5,28 @@ Data: each training scenario (sim03..sim07, never the test ones sim00..sim02) is
 (its 120 s) and its camera rendered every ``--every-s`` seconds of simulated time, each image
 with the actors' exact 2D boxes as objects.csv has them (``Camera.visible_boxes``: the box of
 the 3D box's corners, for every actor that shows at least ``min_visible_pixels`` pixels).
+With ``--crowd`` the same is done for each one's crowd variant (crowdNN: the same seed and
+world with 30 pedestrians and 12 trolleys nearer the route, ``train_cluster_classifier.
+crowd_scenario`` with its camera on), which is where most trolley examples come from.
 Image k is rendered with appearance variant k mod ``--variants``: variant 0 is the scenario's
 own actor colours, the others redraw them from further random streams of the same seed, so the
 few actors of each scenario are seen in many clothes. Renders are 640 x 480, halved by area
 averaging to the network's 320 x 240 (what the detector does to a 640 x 480 camera) and cached
-in ``--work``.
+in ``--work``; everything is drawn from the scenarios' seeds, so a rerun renders the same.
 
 Training: the focal loss on Gaussian heatmaps (Objects as Points, eq. 1; elliptical Gaussians of
 std 0.54 / 6 of the box's width and height, in cells, at least ``MIN_SIGMA``), L1 on the log
-box size and on the centre offset at each object's centre cell; Adam with a cosine learning
-rate over ``--steps`` batches of images drawn at random (those showing a trolley, the rare class,
-``TROLLEY_WEIGHT`` times as often); augmented by horizontal flips, zoom-in crops, per-channel gains
-and channel permutations (so that colour alone does not tell an actor). It stops early at
-``--max-minutes`` of this process's CPU time (every torch thread counts).
+box size and on the centre offset at each object's centre cell; Adam with a one-cycle cosine
+learning rate over ``--steps`` batches of images drawn at random (scenario images showing a
+trolley ``TROLLEY_WEIGHT`` times as often); augmented by zoom-in crops, rolls about the image
+centre (the robot rolls on rugged ground), horizontal flips, per-channel gains and channel
+permutations (so that colour alone does not tell an actor). It stops early at ``--max-minutes``
+of this process's CPU time (every torch thread counts). ``--hold-out simNN`` trains without
+simNN and crowdNN and scores AP50 per class on simNN's images every ``--eval-every`` steps
+(what chooses the step count and the score threshold; their CPU time is not counted).
 
-    python tools/train_camera_detector.py [--work out/camera_train] [--steps 800] [--max-minutes 35]
+    python tools/train_camera_detector.py [--work out/camera_train] [--crowd] [--steps 800] \
+        [--max-minutes 35] [--hold-out sim07 --draw out/camera_draw]
 
 writes rugslam/objects/detection/weights/camera_centernet.pt and .json (``-o`` elsewhere).
 """
