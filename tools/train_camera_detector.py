@@ -260,10 +260,11 @@ def draw(net, images: np.ndarray, boxes: np.ndarray, folder: Path, every: int, m
 
 
 def train(images: np.ndarray, boxes: np.ndarray, steps: int, batch: int, lr: float, seed: int,
-          max_minutes: float, init: Path | None = None, held_out: tuple[np.ndarray, np.ndarray] | None = None,
+          max_minutes: float, init: Path | None = None, held_out: dict[str, tuple] | None = None,
           eval_every: int = 1000, crowd: np.ndarray | None = None) -> tuple[object, dict]:  # fmt: skip
-    """The trained network (eval mode) and what its training was; with ``held_out`` (images,
-    boxes) the held-out scores every ``eval_every`` steps and at the end (CPU time not counted).
+    """The trained network (eval mode) and what its training was; with ``held_out`` (name ->
+    images, boxes) the held-out scores every ``eval_every`` steps and at the end (CPU time not
+    counted).
     ``crowd`` (N,) bool marks crowd-variant images (never drawn more often for a trolley)."""
     import torch
 
@@ -314,9 +315,9 @@ def train(images: np.ndarray, boxes: np.ndarray, steps: int, batch: int, lr: flo
             m = np.mean(recent[-100:], axis=0)
             print(f"step {done}: loss {m[0]:.3f} (heat {m[1]:.3f}, size {m[2]:.3f}, offset {m[3]:.3f}), "
                   f"{(time.process_time() - t0 - eval_cpu) / 60:.1f} CPU min", flush=True)  # fmt: skip
-        if held_out is not None and (done % eval_every == 0 or done == steps):
+        if held_out and (done % eval_every == 0 or done == steps):
             e0 = time.process_time()
-            history.append({"step": done, **evaluate(net, *held_out)})
+            history.append({"step": done, **{n: evaluate(net, *d) for n, d in held_out.items()}})
             eval_cpu += time.process_time() - e0
             print(f"held out at step {done}: {json.dumps(history[-1])}", flush=True)
     info = {
@@ -361,15 +362,18 @@ def main() -> int:
     t0 = time.process_time()
     images, boxes, source = dataset(args.work, names, args.every_s, args.variants)
     crowd = np.array([names[k].startswith("crowd") for k in source])
-    held = dataset(args.work, [args.hold_out], args.every_s, args.variants)[:2] if args.hold_out else None
+    # the held-out scenario and (with --crowd) its crowd, scored apart: the crowd has the trolleys
+    held_names = [] if args.hold_out is None else [args.hold_out]
+    held_names += [n.replace("sim", "crowd") for n in held_names if args.crowd]
+    held = {n: dataset(args.work, [n], args.every_s, args.variants)[:2] for n in held_names}
     render_min = (time.process_time() - t0) / 60
     counts = {c: int((boxes[:, 1] == k).sum()) for k, c in enumerate(CLASS_NAMES)}
     print(f"{len(images)} images ({int(crowd.sum())} of crowds), boxes {counts}", flush=True)
     before = json.loads(args.init.with_suffix(".json").read_text()) if args.init else None
     net, info = train(images, boxes, args.steps, args.batch, args.lr, args.seed, args.max_minutes, args.init,
                       held, args.eval_every, crowd)  # fmt: skip
-    if args.draw and held is not None:
-        draw(net, *held, args.draw, every=10, min_score=CameraDetectionConfig().min_score)
+    for name, data in held.items() if args.draw else ():
+        draw(net, *data, args.draw / name, every=10, min_score=CameraDetectionConfig().min_score)
     if before is not None:  # the whole history: earlier rounds, then this one
         info["earlier_rounds"] = before.get("earlier_rounds", []) + [
             {k: before.get(k) for k in ("steps", "batch", "lr", "seed", "cpu_minutes")}
