@@ -1,4 +1,4 @@
-"""The camera detector's training tool: crowd variants keep the camera, rolled boxes cover what
+"""The camera detector's training tool: crowd and near variants keep the camera, rolled boxes cover what
 they box, targets put each object's peak, size and offset at its centre cell."""
 
 from __future__ import annotations
@@ -22,6 +22,11 @@ def test_crowd_variant_keeps_the_camera_only_when_asked():
         assert (crowd.actors.persons, crowd.actors.trolleys) == (CROWD_PERSONS, CROWD_TROLLEYS)
     assert tcd.training_scenario("crowd03") == with_camera
     assert tcd.training_scenario("sim03").actors.persons == 3
+    near = tcd.training_scenario("near03")
+    assert near.name == "near03" and near.seed == 103 and near.sensors.camera.enabled
+    actors = (near.actors.persons, near.actors.trolleys, tuple(near.actors.spread_m))
+    assert actors == tcd.NEAR_ACTORS
+    assert near.terrain == with_camera.terrain and near.vegetation == with_camera.vegetation
 
 
 @pytest.mark.parametrize("seed", range(6))

@@ -58,6 +58,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from train_cluster_classifier import crowd_scenario  # noqa: E402
 
 TRAINING = ("sim03", "sim04", "sim05", "sim06", "sim07")
+#: The near variants' pedestrians, trolleys and distance range from the leader's route (m): the
+#: crowds' trolleys are mostly 10-30 m away (median 10-14 px tall at 320 x 240), the scenarios'
+#: few, so a trolley a few metres ahead is rare in training without them.
+NEAR_ACTORS = (10, 10, (1.0, 6.0))
 INPUT_W, INPUT_H = 320, 240
 #: cells, least std of a heatmap Gaussian (a far pedestrian is 1-2 cells wide)
 MIN_SIGMA = 0.6
@@ -71,9 +75,16 @@ CLASS_INDEX = {int(SemanticClass.PERSON): 0, int(SemanticClass.TROLLEY): 1}
 def training_scenario(name: str):
     """The Scenario of a training name: ``simNN`` as shipped, ``crowdNN`` simNN's crowd variant
     (tools/train_cluster_classifier.crowd_scenario: the same seed and world, 30 pedestrians and
-    12 trolleys closer to the route) with its camera on."""
+    12 trolleys closer to the route) with its camera on, ``nearNN`` the same with the actors of
+    ``NEAR_ACTORS`` (closer still: the trolleys the camera sees near)."""
     if name.startswith("crowd"):
         return crowd_scenario(name.replace("crowd", "sim"), camera=True)
+    if name.startswith("near"):
+        crowd = crowd_scenario(name.replace("near", "sim"), camera=True)
+        persons, trolleys, spread = NEAR_ACTORS
+        update = {"persons": persons, "trolleys": trolleys, "spread_m": spread}
+        actors = crowd.actors.model_copy(update=update)
+        return crowd.model_copy(update={"name": name, "actors": actors})
     return load_scenario(name)
 
 
@@ -349,6 +360,7 @@ def main() -> int:
     ap.add_argument("--max-minutes", type=float, default=35.0, help="CPU minutes of training at most")
     ap.add_argument("--init", type=Path, help="start from these weights (their JSON's history is kept)")
     ap.add_argument("--crowd", action="store_true", help="also the crowd variants (crowdNN)")
+    ap.add_argument("--near", action="store_true", help="also the near variants (nearNN)")
     ap.add_argument("--hold-out", choices=TRAINING, help="score on it, train without it")
     ap.add_argument("--eval-every", type=int, default=1000, help="steps between held-out scores")
     ap.add_argument("--draw", type=Path, help="PNGs of the held-out images' detections here")
@@ -358,17 +370,18 @@ def main() -> int:
     torch.set_num_threads(args.threads)
     args.work.mkdir(parents=True, exist_ok=True)
     scenarios = [n for n in TRAINING if n != args.hold_out]
-    names = scenarios + ([n.replace("sim", "crowd") for n in scenarios] if args.crowd else [])
+    kinds = [k for k, on in (("crowd", args.crowd), ("near", args.near)) if on]
+    names = scenarios + [n.replace("sim", k) for k in kinds for n in scenarios]
     t0 = time.process_time()
     images, boxes, source = dataset(args.work, names, args.every_s, args.variants)
-    crowd = np.array([names[k].startswith("crowd") for k in source])
-    # the held-out scenario and (with --crowd) its crowd, scored apart: the crowd has the trolleys
+    crowd = np.array([not names[k].startswith("sim") for k in source])
+    # the held-out scenario and its variants, scored apart: the variants have the trolleys
     held_names = [] if args.hold_out is None else [args.hold_out]
-    held_names += [n.replace("sim", "crowd") for n in held_names if args.crowd]
+    held_names += [n.replace("sim", k) for k in kinds for n in held_names]
     held = {n: dataset(args.work, [n], args.every_s, args.variants)[:2] for n in held_names}
     render_min = (time.process_time() - t0) / 60
     counts = {c: int((boxes[:, 1] == k).sum()) for k, c in enumerate(CLASS_NAMES)}
-    print(f"{len(images)} images ({int(crowd.sum())} of crowds), boxes {counts}", flush=True)
+    print(f"{len(images)} images ({int(crowd.sum())} of variants), boxes {counts}", flush=True)
     before = json.loads(args.init.with_suffix(".json").read_text()) if args.init else None
     net, info = train(images, boxes, args.steps, args.batch, args.lr, args.seed, args.max_minutes, args.init,
                       held, args.eval_every, crowd)  # fmt: skip
@@ -388,7 +401,7 @@ def main() -> int:
         "input_width_px": INPUT_W,
         "input_height_px": INPUT_H,
         "trained_on": scenarios,
-        "crowd_variants": args.crowd,
+        "variants_of_them": kinds,
         "held_out": args.hold_out,
         "images": len(images),
         "boxes": counts,
