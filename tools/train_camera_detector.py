@@ -7,7 +7,8 @@ with the actors' exact 2D boxes as objects.csv has them (``Camera.visible_boxes`
 the 3D box's corners, for every actor that shows at least ``min_visible_pixels`` pixels).
 With ``--crowd`` the same is done for each one's crowd variant (crowdNN: the same seed and
 world with 30 pedestrians and 12 trolleys nearer the route, ``train_cluster_classifier.
-crowd_scenario`` with its camera on), which is where most trolley examples come from.
+crowd_scenario`` with its camera on), which is where most trolley examples come from, and with
+``--near`` for each one's near variant (nearNN: ``NEAR_ACTORS``, the trolleys a few metres ahead).
 Image k is rendered with appearance variant k mod ``--variants``: variant 0 is the scenario's
 own actor colours, the others redraw them from further random streams of the same seed, so the
 few actors of each scenario are seen in many clothes. Renders are 640 x 480, halved by area
@@ -22,10 +23,10 @@ trolley ``TROLLEY_WEIGHT`` times as often); augmented by zoom-in crops, rolls ab
 centre (the robot rolls on rugged ground), horizontal flips, per-channel gains and channel
 permutations (so that colour alone does not tell an actor). It stops early at ``--max-minutes``
 of this process's CPU time (every torch thread counts). ``--hold-out simNN`` trains without
-simNN and crowdNN and scores AP50 per class on simNN's images every ``--eval-every`` steps
+simNN and its variants and scores AP50 per class on simNN's images every ``--eval-every`` steps
 (what chooses the step count and the score threshold; their CPU time is not counted).
 
-    python tools/train_camera_detector.py [--work out/camera_train] [--crowd] [--steps 800] \
+    python tools/train_camera_detector.py [--work out/camera_train] [--crowd] [--near] [--steps 800] \
         [--max-minutes 35] [--hold-out sim07 --draw out/camera_draw]
 
 writes rugslam/objects/detection/weights/camera_centernet.pt and .json (``-o`` elsewhere).
@@ -67,6 +68,9 @@ INPUT_W, INPUT_H = 320, 240
 MIN_SIGMA = 0.6
 #: How much more often an image that shows a trolley is drawn for a batch.
 TROLLEY_WEIGHT = 6.0
+#: Least side of a zoom-in crop, a share of the image's (0.45: objects up to 2.2x as large; near
+#: trolleys, up to 150 px tall at 320 x 240, are rare even in the near variants)
+MIN_CROP = 0.45
 #: Chance that a training image is rolled about its centre, and the most roll (deg) either way.
 ROLL_PROBABILITY, MAX_ROLL_DEG = 0.5, 25.0
 CLASS_INDEX = {int(SemanticClass.PERSON): 0, int(SemanticClass.TROLLEY): 1}
@@ -145,8 +149,8 @@ def augment(rgb: np.ndarray, boxes: np.ndarray, rng: np.random.Generator) -> tup
     h, w = rgb.shape[:2]
     boxes = boxes.copy()
     M = np.eye(3)
-    if rng.random() < 0.5:  # zoom in: a crop of 60-100 % of the image, scaled back up
-        s = rng.uniform(0.6, 1.0)
+    if rng.random() < 0.5:  # zoom in: a crop of MIN_CROP-100 % of the image, scaled back up
+        s = rng.uniform(MIN_CROP, 1.0)
         x0, y0 = rng.uniform(0, w * (1 - s)), rng.uniform(0, h * (1 - s))
         M = np.array([[1 / s, 0, -x0 / s], [0, 1 / s, -y0 / s], [0, 0, 1]])
     if rng.random() < ROLL_PROBABILITY:
