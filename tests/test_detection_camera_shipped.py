@@ -54,7 +54,10 @@ def test_shipped_weights_find_the_pedestrian_in_a_rendered_image():
     """The 320 x 240 tiny camera (fx 190) sees what the 640 x 480 sim camera halved sees."""
     det = make_image_detector(shipped())
     meta = json.loads(meta_path(DEFAULT_WEIGHTS).read_text())
-    assert meta["trained_on"] == ["sim03", "sim04", "sim05", "sim06", "sim07"]
+    # training scenarios only (one may be held out to choose the steps), never a test one
+    training = {"sim03", "sim04", "sim05", "sim06", "sim07"}
+    assert set(meta["trained_on"]) <= training and len(meta["trained_on"]) >= 4
+    assert meta.get("held_out") in (None, *(training - set(meta["trained_on"])))
     assert DEFAULT_WEIGHTS.stat().st_size < 4e6
     sim = build(tiny_scenario(seed=3), duration_s=1.0)
     t = 0.5
