@@ -51,7 +51,8 @@ _CLASS_INDEX = {int(SemanticClass.PERSON): CLASS_NAMES.index("person"), int(Sema
 
 #: The crowd variants: each training scenario's world (same seed, so the same terrain and
 #: vegetation) with many more actors closer to the route and no camera (the lidar classifier
-#: needs no image, and rendering is most of a sweep's cost). Training-only data.
+#: needs no image, and rendering is most of a sweep's cost; tools/train_camera_detector.py asks
+#: for it on). Training-only data.
 CROWD_PERSONS, CROWD_TROLLEYS, CROWD_SPREAD_M = 30, 12, (1.0, 20.0)
 
 
