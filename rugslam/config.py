@@ -476,6 +476,14 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
     # (2 and 0.3, all 10 car folds): they change nothing outside sequence 0017 (the only crowd), so
     # the pedestrian fold that leaves 0017 out has no evidence either way (tools/bench_tracking.py,
     # CV_FIXED).
+    sim_class = {
+        "gate_3d_b_m": 3.0,
+        "gate_lidar_img_b_px": 10.0,
+        "min_hits_without_camera": 4,
+        "report_min_score_without_camera": 0.8,
+        "ab3dmot_threshold": -0.6,
+        "ab3dmot_max_age": 4,
+    }
     return {
         "default": ClassTrackingConfig(),
         "car": ClassTrackingConfig(
@@ -510,23 +518,8 @@ def _default_class_params() -> dict[str, ClassTrackingConfig]:
         # Lidar-only with the sensor detector (rugslam map's default): 4 hits and a mean detector
         # score of 0.8 (lidar-only only: fused operation was not measured), chosen on sim03 and
         # sim04 (tools/tune_tracking_sim.py; the best of both); the simulated detector scores 1.0
-        "person": ClassTrackingConfig(
-            gate_3d_b_m=3.0,
-            gate_lidar_img_b_px=10.0,
-            min_hits_without_camera=4,
-            report_min_score_without_camera=0.8,
-            ab3dmot_threshold=-0.6,
-            ab3dmot_min_hits=1,
-            ab3dmot_max_age=4,
-        ),
-        "trolley": ClassTrackingConfig(
-            gate_3d_b_m=3.0,
-            gate_lidar_img_b_px=10.0,
-            min_hits_without_camera=4,
-            report_min_score_without_camera=0.8,
-            ab3dmot_threshold=-0.6,
-            ab3dmot_max_age=4,
-        ),
+        "person": ClassTrackingConfig(**sim_class, ab3dmot_min_hits=1),
+        "trolley": ClassTrackingConfig(**sim_class),
     }
 
 
