@@ -82,6 +82,20 @@ def test_moments_are_sweeps_with_tracks(run_copy):
     assert all(len(results.objects_at(int(results.trajectory.stamps_ns[k]))) > 0 for k in picks)
 
 
+def test_tracks_only_in_the_first_tenth_are_still_shown(run_copy, tmp_path):
+    _, out = run_copy
+    early = tmp_path / "early"
+    shutil.copytree(out, early)
+    results = Results.load(out)
+    first_tenth = set(results.trajectory.stamps_ns[: len(results.trajectory) // 10].tolist())
+    lines = (early / "tracks.csv").read_text().splitlines()
+    kept = [lines[0]] + [row for row in lines[1:] if int(row.split(",")[0]) in first_tenth]
+    assert len(kept) > 1, "the small run should track something in its first tenth"
+    (early / "tracks.csv").write_text("\n".join(kept) + "\n")
+    picks = pick_moments(Results.load(early))
+    assert picks and all(k < len(results.trajectory) // 10 for k in picks)
+
+
 def test_timing_columns_are_the_stages(run_copy):
     _, out = run_copy
     timing = read_timing(out / "timing.csv")

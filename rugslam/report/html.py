@@ -72,7 +72,8 @@ def pick_moments(results: Results, count: int = MOMENTS) -> list[int]:
     for k in range(n):
         report = results._report(k)
         counts[k] = 0 if report is None else len(report.ids)
-    start = n // 10
+    # tracks only in the first tenth (a short run, an early false track) are shown from there
+    start = n // 10 if counts[n // 10 :].any() else 0
     picks = []
     for part in np.array_split(np.arange(start, n), count):
         if len(part) and counts[part].max() > 0:
