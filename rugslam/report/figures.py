@@ -253,7 +253,8 @@ def tracks_figure(static_map: np.ndarray, moments: list[Moment], t0_ns: int) -> 
                         textcoords="offset points", fontsize=8, weight="bold", bbox=label_box)  # fmt: skip
         ax.set_xlim(extent.x0, extent.x1)
         ax.set_ylim(extent.y0, extent.y1)
-        ax.set_title(f"t = {(m.stamp_ns - t0_ns) / 1e9:.1f} s, {len(m.objects)} tracks")
+        plural = "" if len(m.objects) == 1 else "s"
+        ax.set_title(f"t = {(m.stamp_ns - t0_ns) / 1e9:.1f} s, {len(m.objects)} track{plural}")
         _metres(ax)
     handles = [
         plt.Line2D([], [], color="grey", lw=2, label=f"history ({HISTORY_S:g} s)"),
