@@ -890,6 +890,12 @@ class MappingConfig(Section):
         1.0, ge=0, description="m, the lost track's predicted centre must lie this close to the new one's"
     )
     bridge_gate_mps: float = Field(1.0, ge=0, description="m per s of gap, added to bridge_gate_m")
+    clean_unreported_tracks: bool = Field(
+        True,
+        description="the map also removes the points of confirmed tracks that tracks.csv leaves out for "
+        "their mean detector score alone (tracking's report_min_score): the tracker wants only sure "
+        "tracks, the map every object's points out",
+    )
     detection_min_score: float | None = Field(
         None,
         ge=0,

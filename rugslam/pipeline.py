@@ -106,6 +106,9 @@ class FrameResult:
     estimate: SweepEstimate = field(repr=False)
     detections: FrameDetections | None = None  # lidar boxes in the lidar frame, image boxes
     tracks: TrackReport | None = None  # confirmed tracks in map
+    # confirmed tracks in map that tracks.csv leaves out for their mean detector score alone
+    # (report_min_score): the map still cleans their points (mapping.clean_unreported_tracks)
+    held_back: TrackReport | None = None
     futures: Futures | None = None  # their predicted positions
     # (K, 7) m, rad in map: the detection boxes down to mapping.detection_min_score, for the mapper
     map_boxes: np.ndarray | None = None
@@ -265,6 +268,7 @@ class Pipeline:
                 result.detections = self.camera.attach(result.detections, self.camera.detect(frame.image))
             t1 = time.perf_counter()
             result.tracks = self.tracker.step(result.detections, result.T_map_lidar)  # in map
+            result.held_back = self.tracker.held_back
             self.tracks.append(result.tracks)
             t2 = time.perf_counter()
             smoothed = None
@@ -333,7 +337,9 @@ class Pipeline:
     def _clean(self, result: FrameResult) -> list[tuple[int, np.ndarray]]:
         """The sweep, deskewed into ``map`` in bag order, through the static mapper (in its
         thread, with ``mapping.thread``); the labels of the sweeps committed meanwhile."""
-        tracks = result.tracks.records() if result.tracks is not None else ()
+        tracks = result.tracks.records() if result.tracks is not None else []
+        if self.cfg.mapping.clean_unreported_tracks and result.held_back is not None:
+            tracks = tracks + result.held_back.records()
         lidar_points = result.points()
 
         def mapper_args() -> tuple:

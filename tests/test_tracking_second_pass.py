@@ -62,3 +62,14 @@ def test_no_low_mask_is_the_first_pass_alone():
         ra, rb = a.step(f), b.step(g)
         assert ra.ids.tolist() == rb.ids.tolist()
         np.testing.assert_array_equal(ra.boxes, rb.boxes)
+
+
+def test_a_track_hidden_by_its_mean_score_is_held_back_for_the_map():
+    """Lidar-only person tracks need a mean score of 0.8 in tracks.csv; the map still gets them."""
+    tracker = FusionTracker(TrackingConfig())  # the person entry: 4 hits, mean score 0.8 lidar-only
+    for k in range(8):
+        report = tracker.step(frame(k, [5.0 + 0.1 * k, -6.0], [0.6, 0.9], None))
+    assert len(report.ids) == 1 and abs(report.boxes[0, 0] + 6.0) < 0.05  # the 0.9 one, at x = -6 m
+    held = tracker.held_back
+    assert len(held.ids) == 1 and held.ids[0] != report.ids[0]
+    np.testing.assert_allclose(held.boxes[0, :2], [5.7, 0.0], atol=0.05)

@@ -658,6 +658,8 @@ mapping:
   bridge_gate_m: 1.0
   # m per s of gap, added to bridge_gate_m
   bridge_gate_mps: 1.0
+  # the map also removes the points of confirmed tracks that tracks.csv leaves out for their mean detector score alone (tracking's report_min_score): the tracker wants only sure tracks, the map every object's points out
+  clean_unreported_tracks: true
   # unitless (0..1), also remove the points inside every person / trolley / other detection box of the sweep scoring at least this (grown by box_margin_m, floor_margin_m below), though below detection.min_score the tracker never sees it; null = off (tracks only)
   detection_min_score: null
   # also remove by residual + free space, for what tracks miss (bool)

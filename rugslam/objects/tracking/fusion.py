@@ -199,6 +199,8 @@ class FusionTracker:
         self.frames_without_box = np.zeros(0, np.int64)  # camera frames since that box (NEVER: none yet)
         self.img = ImageTracks()
         self.frame_index = 0
+        #: the confirmed tracks the last frame did not report for their mean score alone (the map cleans them)
+        self.held_back: TrackReport | None = None
         self.last_stamp_ns: int | None = None
 
     # -- helpers -------------------------------------------------------------------------
@@ -603,8 +605,10 @@ class FusionTracker:
             show |= self.life.confirmed
         if use_image and self.cfg.image_box_assignment == "iou" and len(self.life):
             box2d = self._boxes_by_iou(box2d, show, project)
+        held = show.copy()
         if len(self.life):  # per class, tracks whose detections score too low on average are not reported
             show &= self.life.mean_score() >= self.params(self.life.classes())[:, _COL["report_min_score"]]
+        self.held_back = self._track_report(stamp_ns, held & ~show, supported, np.full_like(box2d, np.nan))
         if use_image and len(self.life):  # a camera frame: per class, image-supported tracks only?
             with_image = ~np.isnan(box2d).any(axis=1)
             self.last_box2d[with_image] = box2d[with_image]
@@ -612,13 +616,19 @@ class FusionTracker:
             par = self.params(self.life.classes())
             occluded = self._occluded(show & ~with_image, show & with_image, box2d, par, project)
             show &= with_image | occluded | (par[:, _COL["report_without_image"]] > 0)
-        boxes = np.column_stack([self.kf.x[show, :3], self.shape[show]])
-        b2 = box2d[show]
+        report = self._track_report(stamp_ns, show, supported, box2d)
         if project is not None:
-            missing = np.isnan(b2).any(axis=1)
-            b2[missing] = projected_box2d(
-                boxes[missing], project, self.cfg.image_width_px, self.cfg.image_height_px
+            missing = np.isnan(report.box2d).any(axis=1)
+            report.box2d[missing] = projected_box2d(
+                report.boxes[missing], project, self.cfg.image_width_px, self.cfg.image_height_px
             )
+        return report
+
+    def _track_report(
+        self, stamp_ns: int, show: np.ndarray, supported: np.ndarray, box2d: np.ndarray
+    ) -> TrackReport:
+        """The TrackReport of the instances ``show`` (their image boxes ``box2d[show]``, px)."""
+        boxes = np.column_stack([self.kf.x[show, :3], self.shape[show]])
         return TrackReport(
             stamp_ns,
             self.life.ids[show],
@@ -626,6 +636,6 @@ class FusionTracker:
             self.kf.velocity[show],
             self.life.score[show],
             self.life.classes()[show] if len(self.life) else np.zeros(0, np.int64),
-            b2.reshape(-1, 4),
+            box2d[show].reshape(-1, 4),
             ~supported[show],
         )
