@@ -55,6 +55,7 @@ from rugslam.types import (
     FrameDetections,
     Futures,
     Sweep,
+    TrackedObject,
     TrackReport,
 )
 
@@ -337,9 +338,7 @@ class Pipeline:
     def _clean(self, result: FrameResult) -> list[tuple[int, np.ndarray]]:
         """The sweep, deskewed into ``map`` in bag order, through the static mapper (in its
         thread, with ``mapping.thread``); the labels of the sweeps committed meanwhile."""
-        tracks = result.tracks.records() if result.tracks is not None else []
-        if self.cfg.mapping.clean_unreported_tracks and result.held_back is not None:
-            tracks = tracks + result.held_back.records()
+        tracks = mapper_tracks(result, self.cfg.mapping.clean_unreported_tracks)
         lidar_points = result.points()
 
         def mapper_args() -> tuple:
@@ -542,6 +541,16 @@ def _first_frame_id(bag: BagReader, topic: str) -> str | None:
     for _, _, msg in bag.messages([topic]):
         return msg.header.frame_id.lstrip("/")
     return None
+
+
+def mapper_tracks(result: FrameResult, clean_unreported: bool) -> list[TrackedObject]:
+    """The tracked objects whose points the map removes in this sweep: the reported tracks, and
+    with ``clean_unreported`` (``mapping.clean_unreported_tracks``) those held back for their mean
+    score."""
+    tracks = result.tracks.records() if result.tracks is not None else []
+    if clean_unreported and result.held_back is not None:
+        tracks += result.held_back.records()
+    return tracks
 
 
 def run_map(

@@ -93,8 +93,9 @@ def bag_path(path: Path) -> Path:
 def capture(source: Path, cap: Path, frames: int | None, cfg: Config | None = None) -> int:
     """Run `rugslam map` on ``source`` (a recording or a bag) into ``cap``/run, keeping each
     sweep's mapper inputs in ``cap``/sweeps as it goes; how many sweeps were kept."""
-    from rugslam.pipeline import run_map
+    from rugslam.pipeline import mapper_tracks, run_map
 
+    mapping = (cfg or Config()).mapping
     sweeps_dir = cap / "sweeps"
     shutil.rmtree(sweeps_dir, ignore_errors=True)  # a capture is one run's sweeps, never a mix
     sweeps_dir.mkdir(parents=True)
@@ -115,7 +116,7 @@ def capture(source: Path, cap: Path, frames: int | None, cfg: Config | None = No
             "index": result.index, "stamp_ns": int(sweep.stamp_ns), "points": points, "rel_s": rel,
             "valid": np.asarray(valid, bool), "T": np.asarray(result.T_map_lidar),
             "intensity": sweep.intensity,
-            "tracks": list(result.tracks.records()) if result.tracks is not None else [],
+            "tracks": mapper_tracks(result, mapping.clean_unreported_tracks),
             "futures": futures, "detections": dets, "map_boxes": result.map_boxes,
         }  # fmt: skip
         with open(sweeps_dir / f"{result.index:06d}.pkl", "wb") as fh:
