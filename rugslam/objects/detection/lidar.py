@@ -108,8 +108,12 @@ def complete_heights(boxes: np.ndarray, height: float, ceiling_tan: float | None
 
 
 def ceiling_tangent(xyz: np.ndarray) -> float | None:
-    """tan of the highest elevation among the points (N, 3) farther than 2 m (None if none):
-    the lidar's highest beam, as this sweep shows it."""
+    """tan of the highest elevation among the points (N, 3) farther than 2 m (None if none).
+
+    The detector hands it the sweep's clustered points (up to ``max_height_m`` above the
+    ground): trunks and bushes near the sensor reach its highest beam, so their top is where
+    that beam is. With nothing tall nearby the estimate falls short of the beam, and more short
+    boxes count as cut at the top (they then grow up, as the box's seen floor says)."""
     r = np.hypot(xyz[:, 0], xyz[:, 1])
     far = r > 2.0
     return float(np.max(xyz[far, 2] / r[far])) if far.any() else None

@@ -270,7 +270,7 @@ class FusionTracker:
         dist_3d = np.linalg.norm(P_pre[:, None] - P_L[None], axis=-1)
         gate_3d = adaptive_gate(speed, trk_par[:, _COL["gate_3d_a_s"]], trk_par[:, _COL["gate_3d_b_m"]])
         a_rows, a_cols = gated_matching(np.where(low[None, :], np.inf, dist_3d), gate_3d, trk_weight)
-        a_rows, a_cols = self._young_pass(a_rows, a_cols, P_pre, P_L[~low], trk_par, dt, np.flatnonzero(~low))
+        a_rows, a_cols = self._young_pass(a_rows, a_cols, P_pre, P_L, trk_par, dt, ~low)
         a_rows, a_cols = _second_pass(a_rows, a_cols, dist_3d, gate_3d, trk_weight, low)
         det_track = np.full(n_det, -1)
         det_track[a_cols] = a_rows
@@ -405,7 +405,7 @@ class FusionTracker:
         P_L: np.ndarray,
         trk_par: np.ndarray,
         dt: float,
-        det_index: np.ndarray,
+        first: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Second 3D pass (not the paper's): tracks measured only at birth against the detections left.
 
@@ -414,22 +414,20 @@ class FusionTracker:
         outside the paper's gate and is born again every frame. Its class's
         ``new_track_max_speed_mps`` (unset: no pass) widens that track's 3D gate to
         ``gate_3d_b_m + speed * dt`` for the detections the first pass left, Hungarian on distance.
-        ``P_L`` are the first-pass detections, ``det_index`` their indices in the frame's.
+        Only ``first`` (N,) bool detections take part (low-score ones wait for the second pass).
         """
         v_new = trk_par[:, _COL["new_track_max_speed_mps"]]
         young = (self.life.score_count == 1) & np.isfinite(v_new) if len(trk_par) else np.zeros(0, bool)
         young[rows] = False
-        left = np.zeros(int(det_index.max(initial=-1)) + 1, bool)
-        left[det_index] = True
+        left = first.copy()
         left[cols] = False
-        left = left[det_index]
         ti, di = np.flatnonzero(young), np.flatnonzero(left)
         if len(ti) == 0 or len(di) == 0:
             return rows, cols
         gate = (trk_par[ti, _COL["gate_3d_b_m"]] + v_new[ti] * dt)[:, None]
         weight = trk_par[ti, _COL["matching"]] > 0
         r2, c2 = gated_matching(np.linalg.norm(P_pre[ti, None] - P_L[None, di], axis=-1), gate, weight)
-        return np.concatenate([rows, ti[r2]]), np.concatenate([cols, det_index[di[c2]]])
+        return np.concatenate([rows, ti[r2]]), np.concatenate([cols, di[c2]])
 
     def _image_tracks(
         self,
