@@ -232,6 +232,13 @@ class SlamConfig(Section):
     )
     registration_neighbors: int = Field(10, ge=5, description="points per local covariance estimate (count)")
     registration_max_iterations: int = Field(30, ge=1, description="Gauss-Newton iterations at most (count)")
+    registration_threads: int = Field(
+        1,
+        ge=1,
+        description="threads of small_gicp's registration and covariances (count; 2 is faster "
+        "where a core is idle, slower where none is, and its sums then add in a varying order: "
+        "poses differ between runs in their last digits)",
+    )
     map_voxel_m: float = Field(0.5, gt=0, description="m, voxel size of the hashed local map")
     map_points_per_voxel: int = Field(20, ge=1, description="points kept per local-map voxel at most (count)")
     map_radius_m: float = Field(

@@ -366,6 +366,8 @@ slam:
   registration_neighbors: 10
   # Gauss-Newton iterations at most (count)
   registration_max_iterations: 30
+  # threads of small_gicp's registration and covariances (count; 2 is faster where a core is idle, slower where none is, and its sums then add in a varying order: poses differ between runs in their last digits)
+  registration_threads: 1
   # m, voxel size of the hashed local map
   map_voxel_m: 0.5
   # points kept per local-map voxel at most (count)

@@ -93,6 +93,36 @@ class SweepResult:
 
 
 @dataclass
+class SweepPrediction:
+    """A sweep between :meth:`Odometry.predict` and :meth:`Odometry.register`: its predicted
+    pose and its motion over the sweep, so its deskewed points are known before it registers
+    (what the pipeline's detection starts from while registration runs)."""
+
+    sweep: Sweep
+    prepared: PreparedSweep  # its usable points and their times
+    imu_live: bool  # IMU samples covered this sweep
+    deskewed: bool  # whether the motion is applied to the points (IMU runs)
+    T_pred: np.ndarray  # (4, 4) predicted pose in map
+    v_pred: np.ndarray  # (3,) m/s, map
+    T_imu: np.ndarray  # (4, 4) the pure IMU prediction
+    xyz_reg: np.ndarray  # (R, 3) m, the points registration and the local map see (movers out)
+    times_reg: np.ndarray  # (R,) s after the sweep start, of those
+    motion: SweepMotion
+    source: np.ndarray  # (S, 3) m, the registered points, deskewed
+    timing_ms: dict[str, float] = field(default_factory=dict)
+    _points: np.ndarray | None = field(default=None, repr=False)
+
+    def points(self) -> np.ndarray:
+        """(V, 3) the valid points, deskewed when the odometry deskews, in the lidar frame at
+        the sweep start (full resolution; computed on first use, then kept, and handed on to
+        the sweep's :class:`SweepEstimate`)."""
+        if self._points is None:
+            xyz, times = self.prepared.xyz, self.prepared.times_s
+            self._points = self.motion.apply(xyz, times) if self.deskewed and len(xyz) else xyz
+        return self._points
+
+
+@dataclass
 class SweepEstimate:
     """The front end's work on one sweep, between :meth:`Odometry.estimate` and :meth:`Odometry.commit`.
 
@@ -228,12 +258,18 @@ class Odometry:
         return self.commit(estimate)
 
     def estimate(self, frame: Frame, movers: np.ndarray | None = None) -> SweepEstimate:
-        """Predict, deskew and register one sweep; queue a graph state if it is a keyframe.
+        """Predict, deskew and register one sweep; queue a graph state if it is a keyframe
+        (:meth:`predict`, then :meth:`register`)."""
+        return self.register(self.predict(frame, movers))
+
+    def predict(self, frame: Frame, movers: np.ndarray | None = None) -> SweepPrediction:
+        """The sweep's predicted pose and its motion: what deskews it, before registration.
 
         ``movers`` (M, 7) are boxes in ``map`` (x y z yaw l w h, m and rad) where tracked moving
         objects are predicted at this sweep: their points, grown by ``slam.mover_margin_m``,
         are left out of the registration and of the local map (a person walking beside the
-        robot is not a surface to align to), while the sweep itself keeps them.
+        robot is not a surface to align to), while the sweep itself keeps them. Follow it with
+        :meth:`register` before the next sweep's prediction.
         """
         sweep = frame.sweep
         if self._sweeps and sweep.stamp_ns <= self._sweeps[-1].stamp_ns:
@@ -242,7 +278,7 @@ class Odometry:
         prep = frame.prepared if isinstance(frame, PreparedFrame) else None
         if prep is None or not prep.fits(sweep):  # not prepared ahead (or changed since): here
             prep = self._prepare(sweep)
-        valid, times_all, xyz_all = prep.valid, prep.times_s, prep.xyz
+        xyz_all, times_all = prep.xyz, prep.times_s
         imu = self._imu.window(frame.imu, sweep.stamp_ns) if self.use_imu else ImuSamples.empty()
         deskew = self._deskews and len(imu) > 0  # never from a constant-velocity guess (see __init__)
         if self._nav is None:
@@ -264,29 +300,36 @@ class Odometry:
         # deskew: all points to the lidar frame at the sweep start
         motion = self._motion(sweep, imu, T_pred, v_pred, times)
         source = motion.apply(xyz, times) if len(xyz) and deskew else xyz
-        t1 = _timer()
+        return SweepPrediction(
+            sweep, prep, len(imu) > 0, deskew, T_pred, v_pred, T_imu, xyz_reg, times_reg, motion, source,
+            {"deskew": _timer() - t0},
+        )  # fmt: skip
 
+    def register(self, p: SweepPrediction) -> SweepEstimate:
+        """Register a predicted sweep to the local map; queue a graph state if it is a keyframe."""
+        t1 = _timer()
         # the gyro vetoes registrations only while it is trustworthy: not across a held gap, and
         # not after a run of failures (then the IMU state itself has drifted since the keyframe)
         held_gap = self._imu.last_gap_s > self.slam.imu_max_gap_s
-        imu_trusted = len(imu) > 0 and not held_gap and self.verifier.failing < 3
-        outcome = self._register(source, T_pred, imu_known=self.use_imu and imu_trusted)
+        imu_trusted = p.imu_live and not held_gap and self.verifier.failing < 3
+        outcome = self._register(p.source, p.T_pred, imu_known=self.use_imu and imu_trusted)
         reg = outcome.registration if outcome is not None else None
-        T = reg.T_target_source if reg is not None else T_pred
+        T = reg.T_target_source if reg is not None else p.T_pred
         if reg is not None:
-            self.threshold.update(T_pred, T)
+            self.threshold.update(p.T_pred, T)
         t2 = _timer()
 
-        keyframe = self._is_keyframe(sweep.stamp_ns, T, reg, len(source))
-        cloud = self._keyframe_cloud(xyz_reg, times_reg, motion, deskew) if keyframe else None
+        keyframe = self._is_keyframe(p.sweep.stamp_ns, T, reg, len(p.source))
+        cloud = self._keyframe_cloud(p.xyz_reg, p.times_reg, p.motion, p.deskewed) if keyframe else None
         solve = keyframe and len(self._keyframes) > 0  # the first keyframe is the prior's X(0)
         if solve:
-            self._queue_state(T, v_pred, reg, imu_live=len(imu) > 0)
+            self._queue_state(T, p.v_pred, reg, imu_live=p.imu_live)
         t3 = _timer()
         return SweepEstimate(
-            sweep, valid, times_all, motion, deskew, T, T_imu, v_pred, reg, outcome, keyframe, solve,
-            len(source), cloud,
-            {"deskew": t1 - t0, "registration": t2 - t1, "graph": t3 - t2, "map": 0.0},
+            p.sweep, p.prepared.valid, p.prepared.times_s, p.motion, p.deskewed, T, p.T_imu, p.v_pred,
+            reg, outcome, keyframe, solve, len(p.source), cloud,
+            {"deskew": p.timing_ms["deskew"], "registration": t2 - t1, "graph": t3 - t2, "map": 0.0},
+            p._points,
         )  # fmt: skip
 
     def commit(self, estimate: SweepEstimate) -> SweepResult:

@@ -51,7 +51,7 @@ class RegistrationSettings:
     vgicp_voxel_m: float = 1.0  # m, VGICP's Gaussian voxel size (from_config: the local map's)
     min_sigma_m: float = default(SlamConfig, "lidar_min_sigma_m")  # covariance floor, translation
     min_sigma_rad: float = default(SlamConfig, "lidar_min_sigma_rad")  # covariance floor, rotation
-    num_threads: int = 1
+    num_threads: int = default(SlamConfig, "registration_threads")
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -68,6 +68,7 @@ class RegistrationSettings:
             vgicp_voxel_m=slam.map_voxel_m,
             min_sigma_m=slam.lidar_min_sigma_m,
             min_sigma_rad=slam.lidar_min_sigma_rad,
+            num_threads=slam.registration_threads,
         )
 
 
