@@ -715,6 +715,11 @@ class DetectionConfig(Section):
     grid; what stands above it is clustered on a voxel grid, boxed and classified.
     """
 
+    process: bool = Field(
+        True,
+        description="rugslam map clusters each sweep in a process of its own while the main process "
+        "registers it (both cores used; the same detections); false: in the main process",
+    )
     ground_method: Literal["local", "patchwork"] = Field(
         "local", description="ground segmentation: local lower surface (ours) or Patchwork++ (extra 'ground')"
     )

@@ -17,7 +17,8 @@ last and marks a complete set:
   (streamed);
 - ``config.yaml``: the effective configuration (written first);
 - ``timing.csv``: per sweep, the milliseconds of each stage and whether registration succeeded,
-  and the mapper's own time (:data:`MAPPER_TIMES`) (streamed);
+  and the times beside the stages: the mapper's own, the detection process's (:data:`BESIDE_TIMES`)
+  (streamed);
 - ``summary.json``: the run in numbers (counts, failed / recovered registrations, per-stage ms,
   warnings such as implausible motion, tracks, removed points) and the config's hash (at the end).
 """
@@ -71,8 +72,11 @@ TRACK_COLUMNS = (
 #: sweep; what ends after the last row (the queue, the held sweeps committed at the end) is
 #: summary.json's ``mapper_end_ms``.
 MAPPER_TIMES = ("mapper", "mapper_cpu")
+#: Times beside the stages, not in total_ms: the mapper's, and the CPU ms the detection process
+#: (detection.process) took to cluster the sweep while the main process registered it.
+BESIDE_TIMES = (*MAPPER_TIMES, "clustering_cpu")
 
-#: The columns of timing.csv, in order (the mapper's times last, after total_ms).
+#: The columns of timing.csv, in order (the times beside the stages last, after total_ms).
 TIMING_COLUMNS = (
     "index",
     "stamp_ns",
@@ -86,7 +90,7 @@ TIMING_COLUMNS = (
     "degenerate",
     *(f"{stage}_ms" for stage in STAGES),
     "total_ms",
-    *(f"{name}_ms" for name in MAPPER_TIMES),
+    *(f"{name}_ms" for name in BESIDE_TIMES),
 )
 
 #: The files every run writes.
@@ -296,10 +300,10 @@ def timing_csv(sweeps: Sequence[SweepResult]) -> str:
         t = s.timing_ms
         stages = ",".join(f"{t.get(stage, 0.0):.2f}" for stage in STAGES)
         total = sum(t.get(stage, 0.0) for stage in STAGES)
-        mapper = ",".join(f"{t.get(name, 0.0):.2f}" for name in MAPPER_TIMES)
+        beside = ",".join(f"{t.get(name, 0.0):.2f}" for name in BESIDE_TIMES)
         rows.append(
             f"{s.index},{s.stamp_ns},{s.num_points},{s.num_source},{int(s.keyframe)},{int(s.registered)},"
             f"{s.inlier_fraction:.3f},{s.aligned_fraction:.3f},{int(s.recovered)},{int(s.degenerate)},"
-            f"{stages},{total:.2f},{mapper}"
+            f"{stages},{total:.2f},{beside}"
         )
     return "\n".join(rows) + "\n"

@@ -37,7 +37,8 @@ from rugslam.mapping.removal import StaticMapper
 from rugslam.mapping.worker import MapperThread
 from rugslam.objects.detection.camera import CameraStage, ImageDetector, camera_stage, make_image_detector
 from rugslam.objects.detection.context import ContextDetector
-from rugslam.objects.detection.lidar import LidarDetector
+from rugslam.objects.detection.lidar import LidarDetector, detections_of
+from rugslam.objects.detection.worker import ClusterWorker
 from rugslam.objects.landmarks import ObjectLandmarks
 from rugslam.objects.prediction.track_futures import TrackFutures
 from rugslam.objects.tracking.fusion import FusionTracker
@@ -178,13 +179,16 @@ class Pipeline:
         T = np.eye(4) if T_imu_lidar is None else np.asarray(T_imu_lidar, dtype=np.float64)
         self.graph = LioGraph(cfg.slam, T, use_imu)
         self.odometry = Odometry(cfg.slam, T, use_imu, graph=self.graph)
+        # the object stages: detection in the lidar frame, tracking in map with the estimated pose
+        self.detector = LidarDetector(cfg.detection) if objects else None
+        # each sweep is clustered while it registers, in a process of its own (detection.process);
+        # forked here, before this pipeline's threads start (no lock of theirs is copied held)
+        self.clusters = ClusterWorker(self.detector, cfg.detection.process) if objects else None
         self.mapper = StaticMapper(cfg.mapping, voxel_m=cfg.slam.map_export_voxel_m)
         # the mapper decides each sweep delay_sweeps late and nothing upstream reads it: it can
         # work in a thread of its own while the next sweeps are registered and tracked
         self.mapping = MapperThread(self.mapper) if cfg.mapping.thread else None
         self._mapper_reported = 0  # the mapper calls whose times a sweep's timing reported
-        # the object stages: detection in the lidar frame, tracking in map with the estimated pose
-        self.detector = LidarDetector(cfg.detection) if objects else None
         # the scene's memory (detection.context): past sweeps at their poses say which clusters
         # stood there long before (not actors) and which moved into free space (class "other")
         use_context = objects and cfg.detection.context.enabled
@@ -245,7 +249,10 @@ class Pipeline:
     def step(self, frame: Frame) -> FrameResult:
         """One sweep through every stage."""
         movers = self._movers(frame.sweep.stamp_ns)  # tracked movers' boxes, predicted to now
-        estimate = self.odometry.estimate(frame, movers)  # predict, deskew, register, keyframe?
+        predicted = self.odometry.predict(frame, movers)  # the pose predicted, the sweep's motion
+        if self.clusters is not None:  # its deskewed points clustered while it registers
+            self.clusters.submit(predicted.points())
+        estimate = self.odometry.register(predicted)  # register, keyframe?
         # object stages add their landmark factors to self.graph here, before the solve
         if estimate.solve:
             t0 = time.perf_counter()
@@ -258,11 +265,14 @@ class Pipeline:
             # one detection pass down to the lower of the two scores: the tracker and the map
             # each take their own share (_hand_over)
             low = self._lowest_score()
+            clusters = self.clusters.collect()  # lidar frame
             if self.context is not None:  # the previous sweep's tracks exempt stopped movers
                 self.context.update_tracks(self.tracks[-1] if self.tracks else None)
-                found = self.context.detect(result.points(), result.stamp_ns, result.T_map_lidar, low)
+                found = self.context.detections(
+                    clusters, result.points(), result.stamp_ns, result.T_map_lidar, low
+                )
             else:
-                found = self.detector.detect(result.points(), result.stamp_ns, low)  # lidar frame
+                found = detections_of(clusters, result.stamp_ns, low)
             found, low, result.map_boxes = self._hand_over(found, result.T_map_lidar)
             result.detections = FrameDetections.from_detections(result.stamp_ns, found, None, low)
             if self.camera is not None:  # the image within io.max_image_offset_s, or a lidar-only frame
@@ -284,6 +294,7 @@ class Pipeline:
                 self.futures.append(_light(result.futures, result.stamp_ns))
             t3 = time.perf_counter()
             sweep.timing_ms["detection"] = 1e3 * (t1 - t0)  # lidar and, where used, camera
+            sweep.timing_ms["clustering_cpu"] = self.clusters.cpu_ms  # in the detection process
             sweep.timing_ms["tracking"] = 1e3 * (t2 - t1)
             sweep.timing_ms["landmarks"] = 1e3 * (t_landmarks - t2)
             sweep.timing_ms["prediction"] = 1e3 * (t3 - t_landmarks)
@@ -364,7 +375,10 @@ class Pipeline:
         return float(sum(m.ms[done])), float(sum(m.cpu_ms[done]))
 
     def finish(self) -> list[tuple[int, np.ndarray]]:
-        """End of the input (or an interrupted run): the labels of every sweep still held."""
+        """End of the input (or an interrupted run): the labels of every sweep still held (the
+        detection process ends here)."""
+        if self.clusters is not None:
+            self.clusters.close()
         if self.mapping is not None:
             return self.mapping.finish()
         return self.mapper.finish()
@@ -425,10 +439,10 @@ class MapRun:
     def summary(self) -> dict:
         """The run in numbers (summary.json): counts, per-stage ms, what was suspicious."""
         from rugslam import __version__
-        from rugslam.outputs import MAPPER_TIMES, STAGES
+        from rugslam.outputs import BESIDE_TIMES, STAGES
 
         stage_ms = {}
-        for stage in (*STAGES, *MAPPER_TIMES):
+        for stage in (*STAGES, *BESIDE_TIMES):
             values = np.array([s.timing_ms.get(stage, 0.0) for s in self.sweeps])
             if len(values):
                 stage_ms[stage] = {"mean": float(values.mean()), "max": float(values.max())}

@@ -207,9 +207,9 @@ def test_timing_reports_the_mappers_own_time(mapped):
     _, out = mapped
     lines = (out / "timing.csv").read_text().splitlines()
     header = lines[0].split(",")
-    assert header[-3:] == ["total_ms", "mapper_ms", "mapper_cpu_ms"]
+    assert header[-4:] == ["total_ms", "mapper_ms", "mapper_cpu_ms", "clustering_cpu_ms"]
     table = np.array([[float(v) for v in r.split(",")] for r in lines[1:]])
-    beside = ("total_ms", "mapper_ms", "mapper_cpu_ms")
+    beside = ("total_ms", "mapper_ms", "mapper_cpu_ms", "clustering_cpu_ms")
     stages = [i for i, name in enumerate(header) if name.endswith("_ms") and name not in beside]
     total = table[:, header.index("total_ms")]
     np.testing.assert_allclose(total, table[:, stages].sum(axis=1), atol=0.006 * len(stages))

@@ -516,6 +516,8 @@ prediction:
   max_train_minutes: 10.0
 # lidar object detection: ground, clusters, classifier
 detection:
+  # rugslam map clusters each sweep in a process of its own while the main process registers it (both cores used; the same detections); false: in the main process
+  process: true
   # ground segmentation: local lower surface (ours) or Patchwork++ (extra 'ground')
   ground_method: local
   # m, xy cell of the ground grid

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from rugslam.errors import RugslamError
-from rugslam.outputs import MAPPER_TIMES, REPORT_NAME
+from rugslam.outputs import BESIDE_TIMES, MAPPER_TIMES, REPORT_NAME
 from rugslam.report import figures
 from rugslam.results import Results, ResultsError
 from rugslam.types import NS_PER_S
@@ -46,7 +46,7 @@ def read_timing(path: Path) -> Timing:
         raise ResultsError(f"{path}: not readable ({type(exc).__name__})") from None
     if not rows:
         raise ResultsError(f"{path}: empty")
-    beside = {"total_ms", *(f"{name}_ms" for name in MAPPER_TIMES)}
+    beside = {"total_ms", *(f"{name}_ms" for name in BESIDE_TIMES)}
     cols = [i for i, name in enumerate(rows[0]) if name.endswith("_ms") and name not in beside]
     try:
         ms = np.array([[float(r[i]) for i in cols] for r in rows[1:]], float).reshape(-1, len(cols))

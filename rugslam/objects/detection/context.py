@@ -293,6 +293,19 @@ class ContextDetector:
     ) -> list[Detection]:
         """Person, trolley and ``other`` detections (boxes in the lidar frame) of one sweep; person
         and trolley scoring at least ``min_score`` (default: the detector's operating score)."""
-        r = self.classify(xyz, stamp_ns, T_map_lidar)
-        found = detections_of(r.found, stamp_ns, self.detector.min_score if min_score is None else min_score)
-        return found + other_detections(stamp_ns, r.found, r.moved, self.cfg.other_min_points)
+        xyz = np.asarray(xyz, float).reshape(-1, 3)
+        return self.detections(self.detector.detect_clusters(xyz), xyz, stamp_ns, T_map_lidar, min_score)
+
+    def detections(
+        self,
+        found: SweepClusters,
+        xyz: np.ndarray,
+        stamp_ns: int,
+        T_map_lidar: np.ndarray,
+        min_score: float | None = None,
+    ) -> list[Detection]:
+        """:meth:`detect` from the sweep's clusters ``found``, made already (of its points xyz (N, 3)
+        m, lidar frame): the context (:meth:`apply`), then the detections."""
+        r = self.apply(found, xyz, stamp_ns, T_map_lidar)
+        kept = detections_of(r.found, stamp_ns, self.detector.min_score if min_score is None else min_score)
+        return kept + other_detections(stamp_ns, r.found, r.moved, self.cfg.other_min_points)

@@ -1,0 +1,132 @@
+"""A sweep's clusters found in a process of its own, while the main process registers the sweep.
+
+The detector's clustering and classification (:meth:`LidarDetector.detect_clusters`) needs a
+sweep's deskewed points and nothing else: no pose, no state. Its pose-dependent part (the
+scene's memory, the hand-over to the tracker and the map) is small and runs after the solve.
+On a 2-core machine the main process is what bounds the sweeps per second, and a thread cannot
+take the clustering off it: small_gicp holds the GIL while it registers. A second process can.
+So the pipeline hands each sweep's points to :class:`ClusterWorker` as soon as the odometry has
+predicted the sweep's motion (:meth:`rugslam.slam.odometry.Odometry.predict`), registers the
+sweep meanwhile, and collects the clusters after the solve: the same clusters, bit for bit, as
+:meth:`LidarDetector.detect_clusters` in the main process gives (``detection.process: false``).
+
+The process is forked when the worker is built (the pipeline builds it before its own threads
+start, so no lock of theirs is copied held), so it holds the pipeline's own detector; it ignores
+Ctrl-C and SIGTERM (the main process stops the run after the sweep in progress, which
+still needs the worker) and ends when the main process closes the pipe or dies.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import signal
+import time
+import weakref
+from multiprocessing.connection import Connection
+
+import numpy as np
+
+from rugslam.errors import RugslamError
+from rugslam.objects.detection.lidar import LidarDetector, SweepClusters
+from rugslam.threads import single_threaded_blas
+
+
+class DetectionProcessError(RugslamError):
+    """The detection process failed or is gone."""
+
+
+class ClusterWorker:
+    """``submit(points)`` one sweep, then ``collect()`` its clusters; one sweep at a time.
+
+    ``process=False`` clusters in the calling process at ``collect`` (the same interface).
+    """
+
+    def __init__(self, detector: LidarDetector, process: bool = True) -> None:
+        self._detector = None if process else detector
+        self._pending: np.ndarray | None = None  # inline: the submitted sweep
+        self._busy = False
+        #: CPU ms the last collected sweep took where it was clustered
+        self.cpu_ms = 0.0
+        self._conn: Connection | None = None
+        if process:
+            ctx = multiprocessing.get_context("fork")
+            self._conn, child = ctx.Pipe()
+            # forked: the child has this very detector (its config, its weights), nothing pickled
+            self._process = ctx.Process(
+                target=_serve, args=(child, self._conn, detector), daemon=True, name="rugslam-detect"
+            )
+            self._process.start()
+            child.close()
+            self._finalizer = weakref.finalize(self, _stop, self._conn, self._process)
+
+    def submit(self, xyz: np.ndarray) -> None:
+        """Start on a sweep's points (N, 3) m, deskewed, lidar frame."""
+        if self._busy:  # a step that failed after submitting: its sweep is dropped
+            self.collect()
+        self._busy = True
+        if self._conn is None:
+            self._pending = xyz
+            return
+        try:
+            self._conn.send(np.ascontiguousarray(xyz, np.float64))
+        except (BrokenPipeError, OSError) as exc:
+            raise DetectionProcessError(f"the detection process is gone ({exc})") from None
+
+    def collect(self) -> SweepClusters:
+        """The submitted sweep's clusters (waits for them)."""
+        if not self._busy:
+            raise DetectionProcessError("no sweep was submitted")
+        self._busy = False
+        if self._conn is None:
+            t0 = time.thread_time()
+            found = self._detector.detect_clusters(self._pending)
+            self.cpu_ms, self._pending = 1e3 * (time.thread_time() - t0), None
+            return found
+        try:
+            status, payload, self.cpu_ms = self._conn.recv()
+        except (EOFError, OSError):
+            code = self._process.exitcode if self._process.exitcode is not None else "unknown"
+            raise DetectionProcessError(f"the detection process stopped (exit code {code})") from None
+        if status != "ok":
+            raise DetectionProcessError(f"detection failed: {payload}")
+        return payload
+
+    def close(self) -> None:
+        """End the process (idempotent); the inline worker has nothing to end."""
+        if self._conn is not None:
+            self._finalizer()
+
+
+def _stop(conn: Connection, process: multiprocessing.process.BaseProcess) -> None:
+    try:
+        conn.send(None)
+    except (BrokenPipeError, OSError):
+        pass
+    conn.close()
+    process.join(timeout=5.0)
+    if process.is_alive():
+        process.kill()
+        process.join()
+
+
+def _serve(conn: Connection, parent_end: Connection, detector: LidarDetector) -> None:
+    """The process: cluster each sweep received until None or the main process's end."""
+    # the main process decides when a run stops (Ctrl-C, SIGTERM: after the sweep in progress)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    parent_end.close()  # the fork copied it: held open here, the main process's end never ends the pipe
+    with single_threaded_blas():
+        while True:
+            try:
+                xyz = conn.recv()
+            except (EOFError, OSError):
+                return
+            if xyz is None:
+                return
+            t0 = time.thread_time()
+            try:
+                found = detector.detect_clusters(xyz)
+            except Exception as exc:  # handed to the main process, which says what failed
+                conn.send(("error", f"{type(exc).__name__}: {exc}", 0.0))
+                continue
+            conn.send(("ok", found, 1e3 * (time.thread_time() - t0)))
