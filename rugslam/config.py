@@ -845,10 +845,15 @@ class MappingConfig(Section):
         description="sweeps held before commit, so late-confirmed and found-again tracks still clean them "
         "(count; 20 = 2 s at 10 Hz)",
     )
+    process: bool = Field(
+        True,
+        description="run the mapper in a process of its own beside the next sweeps (bool; same "
+        "outputs, labels streamed up to 3 sweeps later; the main process keeps a core to itself)",
+    )
     thread: bool = Field(
         True,
-        description="run the mapper in a worker thread beside the next sweeps (bool; same outputs, "
-        "labels streamed up to 3 sweeps later; +19 % sweeps/s on 2 cores)",
+        description="where process is false: run the mapper in a worker thread beside the next sweeps "
+        "(bool; same outputs, labels streamed up to 3 sweeps later; +19 % sweeps/s on 2 cores)",
     )
     box_margin_m: float = Field(0.3, ge=0, description="m, a track's box grown by this sideways and on top")
     floor_margin_m: float = Field(

@@ -33,6 +33,7 @@ from rugslam.io.frames import SensorTopics, SensorUnits, find_topics, iter_frame
 from rugslam.io.output_set import check_output_dir
 from rugslam.io.plausibility import InputReport, check_inputs
 from rugslam.io.prefetch import prefetch
+from rugslam.mapping.process import MapperProcess
 from rugslam.mapping.removal import StaticMapper
 from rugslam.mapping.worker import MapperThread
 from rugslam.objects.detection.camera import CameraStage, ImageDetector, camera_stage, make_image_detector
@@ -187,7 +188,13 @@ class Pipeline:
         self.mapper = StaticMapper(cfg.mapping, voxel_m=cfg.slam.map_export_voxel_m)
         # the mapper decides each sweep delay_sweeps late and nothing upstream reads it: it can
         # work in a thread of its own while the next sweeps are registered and tracked
-        self.mapping = MapperThread(self.mapper) if cfg.mapping.thread else None
+        # in a process of its own (mapping.process: the GIL is not shared) or a thread
+        self.mapping: MapperProcess | MapperThread | None = None
+        if cfg.mapping.process:
+            self.mapping = MapperProcess(self.mapper)
+            self.mapper = self.mapping  # its reads (maps, times) go to the process
+        elif cfg.mapping.thread:
+            self.mapping = MapperThread(self.mapper)
         self._mapper_reported = 0  # the mapper calls whose times a sweep's timing reported
         # the scene's memory (detection.context): past sweeps at their poses say which clusters
         # stood there long before (not actors) and which moved into free space (class "other")
@@ -382,6 +389,14 @@ class Pipeline:
         if self.mapping is not None:
             return self.mapping.finish()
         return self.mapper.finish()
+
+    def close(self) -> None:
+        """End the pipeline's processes (detection, mapper) once its results are taken
+        (idempotent; at exit they end anyway)."""
+        if self.clusters is not None:
+            self.clusters.close()
+        if isinstance(self.mapping, MapperProcess):
+            self.mapping.close()
 
     def results(self) -> Results:
         """The run so far: final trajectory, keyframes, per-sweep records and the maps (call
@@ -593,7 +608,6 @@ def run_map(
     when the bag lies in a `rugslam sim` folder (a report that fails is a warning: the run's files
     are already whole).
     """
-    from rugslam.outputs import RunWriter
 
     cfg = cfg or Config()
     out = check_output_dir(output)
@@ -601,33 +615,53 @@ def run_map(
     image_detector = make_image_detector(cfg.camera) if objects else None
     with open_bag(bag_path) as bag:
         pipeline = Pipeline.from_bag(bag, cfg, objects=objects, image_detector=image_detector)
-        if on_plan is not None:
-            on_plan(pipeline.plan)
-        run = MapRun(out, pipeline.plan)
-        # the next sweeps are decoded in a second thread while this one is processed
-        reading = prefetch(pipeline.frames(bag), cfg.io.prefetch_frames)
-        source: Iterable[Frame] = reading if frames is None else frames(reading)
-        with single_threaded_blas(), closing(reading), RunWriter(out, cfg) as writer:  # streams into OUT
-            started = time.perf_counter()
-            with graceful_interrupt() as stop:
-                try:
-                    _loop(pipeline, source, max_frames, progress, stop, writer, on_step)
-                except KeyboardInterrupt:  # a second Ctrl-C, or one raised while reading the bag
-                    run.interrupted = True
-            run.interrupted = run.interrupted or stop.requested
-            run.wall_s = time.perf_counter() - started
-            _check_something_mapped(bag_path, pipeline.sweeps)
-            # a first Ctrl-C while writing waits for the set to be whole; a second abandons it
-            # (the previous set comes back)
-            with graceful_interrupt() as stop_writing:
-                writer.add_labels(pipeline.finish())
-                run.mapper_end_ms = pipeline.mapper_times()
-                run.results = pipeline.results()
-                run.warnings = _warnings(pipeline, run.results, cfg)
-                writer.finish(run.results, run.summary())
-            run.interrupted = run.interrupted or stop_writing.requested
+        with closing(pipeline):  # its processes end with the run
+            run = _map_bag(pipeline, bag, bag_path, out, cfg, max_frames, progress, frames, on_step, on_plan)
     if report and not run.interrupted:
         _write_report(run, _simulation_of(bag_path))
+    return run
+
+
+def _map_bag(
+    pipeline: Pipeline,
+    bag: BagReader,
+    bag_path: str | Path,
+    out: Path,
+    cfg: Config,
+    max_frames: int | None,
+    progress: bool,
+    frames: Callable[[Iterable[Frame]], Iterator[Frame]] | None,
+    on_step: Callable[[FrameResult], None] | None,
+    on_plan: Callable[[MapPlan], None] | None,
+) -> MapRun:
+    """run_map's loop and writing, on a planned pipeline."""
+    from rugslam.outputs import RunWriter
+
+    if on_plan is not None:
+        on_plan(pipeline.plan)
+    run = MapRun(out, pipeline.plan)
+    # the next sweeps are decoded in a second thread while this one is processed
+    reading = prefetch(pipeline.frames(bag), cfg.io.prefetch_frames)
+    source: Iterable[Frame] = reading if frames is None else frames(reading)
+    with single_threaded_blas(), closing(reading), RunWriter(out, cfg) as writer:  # streams into OUT
+        started = time.perf_counter()
+        with graceful_interrupt() as stop:
+            try:
+                _loop(pipeline, source, max_frames, progress, stop, writer, on_step)
+            except KeyboardInterrupt:  # a second Ctrl-C, or one raised while reading the bag
+                run.interrupted = True
+        run.interrupted = run.interrupted or stop.requested
+        run.wall_s = time.perf_counter() - started
+        _check_something_mapped(bag_path, pipeline.sweeps)
+        # a first Ctrl-C while writing waits for the set to be whole; a second abandons it
+        # (the previous set comes back)
+        with graceful_interrupt() as stop_writing:
+            writer.add_labels(pipeline.finish())
+            run.mapper_end_ms = pipeline.mapper_times()
+            run.results = pipeline.results()
+            run.warnings = _warnings(pipeline, run.results, cfg)
+            writer.finish(run.results, run.summary())
+        run.interrupted = run.interrupted or stop_writing.requested
     return run
 
 

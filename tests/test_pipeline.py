@@ -184,21 +184,22 @@ def test_the_same_bag_twice_gives_the_same_outputs(recording, tmp_path, capsys):
         assert (tmp_path / "a" / file).read_bytes() == (tmp_path / "b" / file).read_bytes(), file
 
 
-def test_mapper_thread_gives_the_inline_outputs(mapped, recording, tmp_path):
-    """mapping.thread (the default) against the mapper inline: the same sweeps through the same
-    mapper, so the same bytes."""
-    _, threaded = mapped
-    cfg = tmp_path / "inline.yaml"
-    cfg.write_text("mapping: {thread: false}\n")
-    out = tmp_path / "inline"
+@pytest.mark.parametrize("where", ["thread: true", "thread: false"])
+def test_mapper_process_gives_the_thread_and_inline_outputs(mapped, recording, tmp_path, where):
+    """mapping.process (the default) against the mapper in a thread and inline: the same sweeps
+    through the same mapper, so the same bytes."""
+    _, default = mapped
+    cfg = tmp_path / "other.yaml"
+    cfg.write_text(f"mapping: {{process: false, {where}}}\n")
+    out = tmp_path / "other"
     argv = ["map", str(recording / "bag"), "-o", str(out), "-q", "--config", str(cfg), "--no-report"]
     assert main(argv) == 0
-    labels = sorted(p.name for p in (threaded / "labels").glob("*.label"))
+    labels = sorted(p.name for p in (default / "labels").glob("*.label"))
     assert labels == sorted(p.name for p in (out / "labels").glob("*.label")) and labels
     for name in labels:
-        assert (threaded / "labels" / name).read_bytes() == (out / "labels" / name).read_bytes()
+        assert (default / "labels" / name).read_bytes() == (out / "labels" / name).read_bytes()
     for name in ("static_map.pcd", "raw_map.pcd", "poses_tum.txt", "tracks.csv"):
-        assert (threaded / name).read_bytes() == (out / name).read_bytes(), name
+        assert (default / name).read_bytes() == (out / name).read_bytes(), name
 
 
 def test_timing_reports_the_mappers_own_time(mapped):
@@ -221,13 +222,14 @@ def test_timing_reports_the_mappers_own_time(mapped):
     assert summary["mapper_end_ms"]["cpu"] > 0  # the held sweeps, committed at the end
 
 
-@pytest.mark.parametrize("thread", [False, True])
-def test_mapper_times_account_for_every_mapper_call(recording, thread):
+@pytest.mark.parametrize("where", ["inline", "thread", "process"])
+def test_mapper_times_account_for_every_mapper_call(recording, where):
     """Every mapper call's time is reported once: in the sweep rows (inline: each sweep its own
     call) or, for what ends after the last row, in the end time."""
     from rugslam.pipeline import Pipeline
 
-    cfg = Config.model_validate({"mapping": {"thread": thread}})
+    cfg = Config.model_validate({"mapping": {"process": where == "process", "thread": where == "thread"}})
+    thread = where != "inline"
     sweeps = 12
     with open_bag(recording / "bag") as bag:
         pipeline = Pipeline.from_bag(bag, cfg, objects=False)

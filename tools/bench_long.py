@@ -15,9 +15,10 @@ folder, e.g. one an earlier run of this tool simulated): nothing is simulated, n
 written into it. Then `rugslam map` runs on
 its bag as a child process (``--max-frames``: its first N sweeps only; ``--config``: a YAML
 overlay for it), and every
-``--interval`` seconds of wall time the tool records the child's resident memory (RSS), its CPU
-time (user + system, all threads, and the main thread's alone: the mapper and the bag reader
-run in threads of their own) and the sweeps it has finished (the lines of the streamed
+``--interval`` seconds of wall time the tool records the run's memory (RSS; with the processes
+it forked, the detector's and the mapper's, their proportional set sizes summed), its CPU
+time (user + system, all threads and those processes, and the main thread's alone: the bag
+reader runs in a thread of its own) and the sweeps it has finished (the lines of the streamed
 ``poses_tum.txt``). Written into ``DIR`` (``<name>`` is the recording's folder name, then
 ``_<N>f`` with ``--max-frames``, then ``_<tag>`` with ``--tag``):
 
@@ -52,8 +53,8 @@ WINDOW_S = 300.0
 @dataclass
 class Sample:
     wall_s: float  # since the child started
-    cpu_s: float  # child's user + system CPU time
-    rss_mb: float  # child's resident set, MiB
+    cpu_s: float  # the run's user + system CPU time (its forked processes' too)
+    rss_mb: float  # the run's memory, MiB (proportional set sizes, its forked processes' too)
     sweeps: int  # sweeps finished (streamed poses)
     main_cpu_s: float = float("nan")  # the child's main thread's user + system CPU time
 
@@ -111,6 +112,28 @@ def main_thread_cpu_s(proc) -> float:
         return float("nan")
 
 
+def run_usage(proc) -> tuple[float, int]:
+    """(CPU s, resident bytes) of the run: its process and those it forked (the detector's and
+    the mapper's, ``detection.process`` / ``mapping.process``). Memory is the proportional set
+    size summed (pages a fork still shares count once), where the platform gives it."""
+    import psutil
+
+    procs = [proc, *proc.children(recursive=True)]
+    cpu_s, rss = 0.0, 0
+    for p in procs:
+        try:
+            t = p.cpu_times()
+            cpu_s += t.user + t.system
+            try:
+                rss += p.memory_full_info().pss
+            except (AttributeError, psutil.AccessDenied):
+                rss += p.memory_info().rss
+        except psutil.NoSuchProcess:
+            if p is proc:
+                raise
+    return cpu_s, rss
+
+
 def record(
     bag: Path, out: Path, interval_s: float, max_frames: int | None = None, config: Path | None = None
 ) -> tuple[list[Sample], int]:
@@ -130,13 +153,12 @@ def record(
     samples: list[Sample] = []
     while child.poll() is None:
         try:
-            cpu = proc.cpu_times()
-            rss = proc.memory_info().rss
+            cpu_s, rss = run_usage(proc)
             main_cpu = main_thread_cpu_s(proc)
         except psutil.Error:  # ended between poll and the read
             break
         sweeps = count_lines(out / "poses_tum.txt")
-        samples.append(Sample(time.monotonic() - start, cpu.user + cpu.system, rss / 2**20, sweeps, main_cpu))
+        samples.append(Sample(time.monotonic() - start, cpu_s, rss / 2**20, sweeps, main_cpu))
         time.sleep(interval_s)
     return samples, child.wait()
 

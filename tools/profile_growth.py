@@ -27,7 +27,7 @@ import time
 import tracemalloc
 from pathlib import Path
 
-from profile_pipeline import PROBES, Probes, bag_path
+from profile_pipeline import PROBES, Probes, bag_path, one_process
 
 from rugslam.config import Config, load_config
 from rugslam.errors import RugslamError
@@ -72,7 +72,7 @@ def windows(
         tracemalloc.start(TRACE_FRAMES)
     try:
         with open_bag(bag_path(path)) as bag:
-            pipeline = Pipeline.from_bag(bag, cfg, objects=objects)
+            pipeline = Pipeline.from_bag(bag, one_process(cfg), objects=objects)
             if objects and pipeline.mapping is not None:  # the mapper inline: on the main thread's clock
                 pipeline.mapping.close()
                 pipeline.mapping = None

@@ -16,6 +16,10 @@ CPU, wall time and the load average, as sweeps per CPU second and per wall secon
 that runs it: its worker with ``mapping.thread``, the default, where the ``clean`` row is only
 the main thread's hand-over) is also printed as median and mean per sweep.
 
+The probes see one process, so the profile runs the detector's clustering and the mapper in it
+(:func:`one_process`: ``detection.process`` and ``mapping.process`` off, the mapper in its
+thread), as ``rugslam map`` ran them before it moved them to processes of their own.
+
 ``--cprofile K`` also prints cProfile's K functions with the most own time (wall clock).
 ``--blas-threads library`` lets numpy's BLAS start its own threads (rugslam map runs with one,
 :mod:`rugslam.threads`): compare the "process CPU" lines.
@@ -148,6 +152,18 @@ class Probes:
         return timed
 
 
+def one_process(cfg: Config) -> Config:
+    """``cfg`` with the detector's clustering and the mapper in this process (the clustering in
+    the main thread, the mapper in its thread, as rugslam map ran them before
+    ``detection.process`` and ``mapping.process``): the probes count this process's threads."""
+    return cfg.model_copy(
+        update={
+            "detection": cfg.detection.model_copy(update={"process": False}),
+            "mapping": cfg.mapping.model_copy(update={"process": False}),
+        }
+    )
+
+
 def bag_path(path: Path) -> Path:
     """A simulator recording's bag (``RECORDING/bag``) or the path itself."""
     return path / "bag" if (path / "bag").exists() else path
@@ -161,7 +177,7 @@ def profile(path: Path, cfg: Config, objects: bool, max_frames: int | None, cpro
     sweeps = 0
     try:
         with open_bag(bag_path(path)) as bag:
-            pipeline = Pipeline.from_bag(bag, cfg, objects=objects)
+            pipeline = Pipeline.from_bag(bag, one_process(cfg), objects=objects)
             frames = pipeline.frames(bag)
             wall0, cpu0, main0 = time.perf_counter(), time.process_time(), time.thread_time()
             if profiler is not None:
