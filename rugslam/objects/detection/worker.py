@@ -125,8 +125,10 @@ def _serve(conn: Connection, parent_end: Connection, detector: LidarDetector) ->
                 return
             t0 = time.thread_time()
             try:
-                found = detector.detect_clusters(xyz)
+                reply = ("ok", detector.detect_clusters(xyz), 1e3 * (time.thread_time() - t0))
             except Exception as exc:  # handed to the main process, which says what failed
-                conn.send(("error", f"{type(exc).__name__}: {exc}", 0.0))
-                continue
-            conn.send(("ok", found, 1e3 * (time.thread_time() - t0)))
+                reply = ("error", f"{type(exc).__name__}: {exc}", 0.0)
+            try:
+                conn.send(reply)
+            except (BrokenPipeError, OSError):  # the main process is gone: nothing to say it to
+                return
