@@ -187,8 +187,8 @@ class Pipeline:
         self.clusters = ClusterWorker(self.detector, cfg.detection.process) if objects else None
         self.mapper = StaticMapper(cfg.mapping, voxel_m=cfg.slam.map_export_voxel_m)
         # the mapper decides each sweep delay_sweeps late and nothing upstream reads it: it can
-        # work in a thread of its own while the next sweeps are registered and tracked
-        # in a process of its own (mapping.process: the GIL is not shared) or a thread
+        # work beside the next sweeps' registration and tracking, in a process of its own
+        # (mapping.process: no GIL shared with the main thread) or in a thread
         self.mapping: MapperProcess | MapperThread | None = None
         if cfg.mapping.process:
             self.mapping = MapperProcess(self.mapper)
@@ -608,7 +608,6 @@ def run_map(
     when the bag lies in a `rugslam sim` folder (a report that fails is a warning: the run's files
     are already whole).
     """
-
     cfg = cfg or Config()
     out = check_output_dir(output)
     # a missing or corrupt camera model is one line before the bag is opened
