@@ -718,7 +718,8 @@ class DetectionConfig(Section):
     process: bool = Field(
         True,
         description="rugslam map clusters each sweep in a process of its own while the main process "
-        "registers it (both cores used; the same detections); false: in the main process",
+        "registers it (both cores used; the same detections; not on a 1-core machine); false: in the "
+        "main process",
     )
     ground_method: Literal["local", "patchwork"] = Field(
         "local", description="ground segmentation: local lower surface (ours) or Patchwork++ (extra 'ground')"
@@ -848,7 +849,8 @@ class MappingConfig(Section):
     process: bool = Field(
         True,
         description="run the mapper in a process of its own beside the next sweeps (bool; same "
-        "outputs, labels streamed up to 3 sweeps later; the main process keeps a core to itself)",
+        "outputs, labels streamed up to 3 sweeps later; the main process keeps a core to itself; not "
+        "on a 1-core machine: there the thread)",
     )
     thread: bool = Field(
         True,

@@ -48,7 +48,7 @@ from rugslam.slam.deskew import SweepMotion
 from rugslam.slam.graph import LioGraph
 from rugslam.slam.odometry import Odometry, SweepEstimate, SweepResult
 from rugslam.slam.trajectory_check import implausible_motion
-from rugslam.threads import single_threaded_blas
+from rugslam.threads import single_threaded_blas, spare_core
 from rugslam.types import (
     NS_PER_S,
     OTHER_CLASS_ID,
@@ -183,14 +183,16 @@ class Pipeline:
         # the object stages: detection in the lidar frame, tracking in map with the estimated pose
         self.detector = LidarDetector(cfg.detection) if objects else None
         # each sweep is clustered while it registers, in a process of its own (detection.process);
-        # forked here, before this pipeline's threads start (no lock of theirs is copied held)
-        self.clusters = ClusterWorker(self.detector, cfg.detection.process) if objects else None
+        # forked here, before this pipeline's threads start (no lock of theirs is copied held);
+        # on one core a second process would only add the hand-over
+        processes = spare_core()
+        self.clusters = ClusterWorker(self.detector, cfg.detection.process and processes) if objects else None
         self.mapper = StaticMapper(cfg.mapping, voxel_m=cfg.slam.map_export_voxel_m)
         # the mapper decides each sweep delay_sweeps late and nothing upstream reads it: it can
         # work beside the next sweeps' registration and tracking, in a process of its own
         # (mapping.process: no GIL shared with the main thread) or in a thread
         self.mapping: MapperProcess | MapperThread | None = None
-        if cfg.mapping.process:
+        if cfg.mapping.process and processes:
             self.mapping = MapperProcess(self.mapper)
             self.mapper = self.mapping  # its reads (maps, times) go to the process
         elif cfg.mapping.thread:

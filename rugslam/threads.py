@@ -11,6 +11,7 @@ line). One BLAS thread leaves the second core to what uses it well: the bag deco
 
 from __future__ import annotations
 
+import os
 from contextlib import AbstractContextManager
 
 from threadpoolctl import threadpool_limits
@@ -19,3 +20,11 @@ from threadpoolctl import threadpool_limits
 def single_threaded_blas() -> AbstractContextManager:
     """While inside: BLAS (OpenBLAS, MKL) products run on the calling thread alone."""
     return threadpool_limits(limits=1, user_api="blas")
+
+
+def spare_core() -> bool:
+    """Whether this process may run on more than one core (a process beside it can help)."""
+    try:
+        return len(os.sched_getaffinity(0)) > 1
+    except AttributeError:  # no affinity on this platform
+        return (os.cpu_count() or 1) > 1

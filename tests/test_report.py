@@ -107,7 +107,10 @@ def test_timing_columns_are_the_stages(run_copy):
         rows = list(csv.DictReader(f))
     assert timing.mapper_cpu_ms == pytest.approx(np.mean([float(r["mapper_cpu_ms"]) for r in rows]))
     assert timing.mapper_cpu_ms > 0
-    assert f"{timing.mapper_cpu_ms:.1f} CPU ms a sweep" in write_report(out).read_text()
+    assert "clustering_cpu" not in timing.stages and timing.clustering_cpu_ms > 0  # the detection process
+    page = write_report(out).read_text()
+    assert f"{timing.mapper_cpu_ms:.1f} CPU ms a sweep" in page
+    assert f"{timing.clustering_cpu_ms:.1f} CPU ms a sweep on average (<code>clustering_cpu_ms" in page
 
 
 def test_report_of_a_folder_that_is_no_run_is_one_line(tmp_path):

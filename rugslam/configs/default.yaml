@@ -516,7 +516,7 @@ prediction:
   max_train_minutes: 10.0
 # lidar object detection: ground, clusters, classifier
 detection:
-  # rugslam map clusters each sweep in a process of its own while the main process registers it (both cores used; the same detections); false: in the main process
+  # rugslam map clusters each sweep in a process of its own while the main process registers it (both cores used; the same detections; not on a 1-core machine); false: in the main process
   process: true
   # ground segmentation: local lower surface (ours) or Patchwork++ (extra 'ground')
   ground_method: local
@@ -630,7 +630,7 @@ mapping:
   clean: true
   # sweeps held before commit, so late-confirmed and found-again tracks still clean them (count; 20 = 2 s at 10 Hz)
   delay_sweeps: 20
-  # run the mapper in a process of its own beside the next sweeps (bool; same outputs, labels streamed up to 3 sweeps later; the main process keeps a core to itself)
+  # run the mapper in a process of its own beside the next sweeps (bool; same outputs, labels streamed up to 3 sweeps later; the main process keeps a core to itself; not on a 1-core machine: there the thread)
   process: true
   # where process is false: run the mapper in a worker thread beside the next sweeps (bool; same outputs, labels streamed up to 3 sweeps later; +19 % sweeps/s on 2 cores)
   thread: true

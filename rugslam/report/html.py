@@ -34,6 +34,7 @@ class Timing:
     stages: list[str]
     ms: np.ndarray  # (sweeps, stages)
     mapper_cpu_ms: float | None = None  # mean CPU ms a sweep of the mapper's own thread (None: no column)
+    clustering_cpu_ms: float | None = None  # mean CPU ms a sweep of the detection process (None: no column)
 
 
 def read_timing(path: Path) -> Timing:
@@ -50,14 +51,19 @@ def read_timing(path: Path) -> Timing:
     cols = [i for i, name in enumerate(rows[0]) if name.endswith("_ms") and name not in beside]
     try:
         ms = np.array([[float(r[i]) for i in cols] for r in rows[1:]], float).reshape(-1, len(cols))
-        name = f"{MAPPER_TIMES[-1]}_ms"  # the mapper thread's CPU time
-        mapper = rows[0].index(name) if name in rows[0] else None
-        mapper_cpu = (
-            None if mapper is None or len(rows) < 2 else float(np.mean([float(r[mapper]) for r in rows[1:]]))
-        )
+        mapper_cpu = _column_mean(rows, f"{MAPPER_TIMES[-1]}_ms")  # the mapper's own CPU time
+        clustering_cpu = _column_mean(rows, "clustering_cpu_ms")
     except (ValueError, IndexError) as exc:
         raise ResultsError(f"{path}: malformed row ({exc})") from None
-    return Timing([rows[0][i][: -len("_ms")] for i in cols], ms, mapper_cpu)
+    return Timing([rows[0][i][: -len("_ms")] for i in cols], ms, mapper_cpu, clustering_cpu)
+
+
+def _column_mean(rows: list[list[str]], name: str) -> float | None:
+    """The mean of column ``name`` over the data rows (None: no such column, or no rows)."""
+    if name not in rows[0] or len(rows) < 2:
+        return None
+    k = rows[0].index(name)
+    return float(np.mean([float(r[k]) for r in rows[1:]]))
 
 
 # ---------------------------------------------------------------------------------------
@@ -249,11 +255,18 @@ def render_report(out_dir: str | Path, scores=None) -> str:
         )
     period = f" ({1e3 / rate:.0f} ms at {rate:.1f} Hz)" if rate else ""
     beside = (
-        f" The clean map's mapper (removal and map update) runs in a thread of its own beside these "
-        f"stages: {timing.mapper_cpu_ms:.1f} CPU ms a sweep on average (<code>mapper_cpu_ms</code>)."
+        f" The clean map's mapper (removal and map update) runs beside these stages, in a process or "
+        f"thread of its own: {timing.mapper_cpu_ms:.1f} CPU ms a sweep on average "
+        "(<code>mapper_cpu_ms</code>)."
         if timing.mapper_cpu_ms is not None
         else ""
     )
+    if timing.clustering_cpu_ms:  # 0 where nothing was detected (--no-objects)
+        beside += (
+            f" The detector clusters each sweep in a process of its own while the sweep registers: "
+            f"{timing.clustering_cpu_ms:.1f} CPU ms a sweep on average (<code>clustering_cpu_ms</code>); "
+            "the detection stage here is what the main process waited for it and the rest of detection."
+        )
     parts += _section(
         "Time per stage",
         f"Milliseconds per sweep and stage (<code>timing.csv</code>), against the sensor's period{period}: "
