@@ -156,17 +156,32 @@ def _serve(conn: Connection, parent_end: Connection, mapper: StaticMapper) -> No
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     parent_end.close()  # the fork copied it: held open here, the main process's end never ends the pipe
-    # replies go out from a thread of their own: a reply (a sweep's labels) and the next sweep
-    # can be on their way at once, and a process blocked sending while the other one is
-    # blocked sending too would wait for ever
+    # the pipe is read and written by threads of their own while the mapper works: the main
+    # process's next sweep is taken in at once (it does not wait, mid-send, for the mapper to
+    # finish the previous one), and a reply (a sweep's labels) and the next sweep can be on
+    # their way at once (two processes each blocked sending would wait for ever)
+    requests: queue.SimpleQueue[tuple | None] = queue.SimpleQueue()
     replies: queue.SimpleQueue[tuple | None] = queue.SimpleQueue()
+    reader = threading.Thread(target=_read_requests, args=(conn, requests), daemon=True)
     sender = threading.Thread(target=_send_replies, args=(conn, replies), daemon=True)
+    reader.start()
     sender.start()
     try:
-        _work(conn, mapper, replies)
+        _work(requests, mapper, replies)
     finally:
         replies.put(None)
         sender.join()
+
+
+def _read_requests(conn: Connection, requests: queue.SimpleQueue) -> None:
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):  # the main process is gone
+            message = None
+        requests.put(message)
+        if message is None:
+            return
 
 
 def _send_replies(conn: Connection, replies: queue.SimpleQueue) -> None:
@@ -177,13 +192,10 @@ def _send_replies(conn: Connection, replies: queue.SimpleQueue) -> None:
             return
 
 
-def _work(conn: Connection, mapper: StaticMapper, replies: queue.SimpleQueue) -> None:
+def _work(requests: queue.SimpleQueue, mapper: StaticMapper, replies: queue.SimpleQueue) -> None:
     with single_threaded_blas():
         while True:
-            try:
-                message = conn.recv()
-            except (EOFError, OSError):
-                return
+            message = requests.get()
             if message is None:
                 return
             name, args = message
