@@ -43,8 +43,8 @@ def test_the_process_gives_the_clusters_of_the_main_process(recording):
 def test_a_dead_process_is_one_clear_error(recording):
     sweep = next(iter(iter_labelled_sweeps(recording)))
     worker = ClusterWorker(LidarDetector(DetectionConfig()), process=True)
-    worker._process.kill()
-    worker._process.join()
+    worker._worker.process.kill()
+    worker._worker.process.join()
     with pytest.raises(DetectionProcessError, match="detection process"):
         worker.submit(sweep.xyz)
         worker.collect()

@@ -76,8 +76,8 @@ def test_a_failure_reaches_the_caller(alarm):
 
 def test_a_dead_process_is_one_clear_error(alarm):
     worker = MapperProcess(_Recorder(), depth=1)
-    worker._process.kill()
-    worker._process.join()
+    worker._worker.process.kill()
+    worker._worker.process.join()
     with pytest.raises(MapperProcessError, match="mapper's process"):
         for i in range(3):
             worker.submit(lambda i=i: (i, np.zeros((4, 3))))

@@ -12,22 +12,19 @@ inline mapper's, bit for bit; the labels arrive a sweep or two later.
 A sweep's arguments are made in the main process and sent whole (some 5 MB: points, times,
 validity, intensity, tracks), which costs the main process a few ms against the mapper's
 30-50. At most ``depth`` sweeps are in flight: a slower mapper holds the caller back instead of
-piling sweeps up. The process ignores Ctrl-C and SIGTERM (the main process stops the run after
-the sweep in progress and still needs the maps) and ends when the main process closes the pipe
-or dies.
+piling sweeps up. The process (:class:`rugslam.forked.ForkedWorker`) ignores Ctrl-C and ends with
+the main process.
 """
 
 from __future__ import annotations
 
-import multiprocessing
 import queue
-import signal
 import threading
-import weakref
 from multiprocessing.connection import Connection
 from typing import Any
 
 from rugslam.errors import RugslamError
+from rugslam.forked import ForkedWorker
 from rugslam.mapping.removal import StaticMapper
 from rugslam.mapping.worker import Job, Labels
 from rugslam.threads import single_threaded_blas
@@ -53,15 +50,9 @@ class MapperProcess:
         self.cpu_ms: list[float] = []
         self._in_flight = 0  # calls sent whose reply has not been read
         self._labels: Labels = []
-        ctx = multiprocessing.get_context("fork")
-        self._conn, child = ctx.Pipe()
         # forked: the process holds this very mapper (empty so far), nothing pickled
-        self._process = ctx.Process(
-            target=_serve, args=(child, self._conn, mapper), daemon=True, name="rugslam-mapper"
-        )
-        self._process.start()
-        child.close()
-        self._finalizer = weakref.finalize(self, _stop, self._conn, self._process)
+        self._worker = ForkedWorker(self, _serve, (mapper,), "rugslam-mapper")
+        self._conn = self._worker.conn
 
     # -- MapperThread's interface -------------------------------------------------------
 
@@ -97,7 +88,7 @@ class MapperProcess:
 
     def close(self) -> None:
         """End the process (idempotent)."""
-        self._finalizer()
+        self._worker.close()
 
     # -- the mapper's reads -------------------------------------------------------------
 
@@ -124,8 +115,7 @@ class MapperProcess:
         try:
             kind, payload = self._conn.recv()
         except (EOFError, OSError):
-            code = self._process.exitcode if self._process.exitcode is not None else "unknown"
-            raise MapperProcessError(f"the mapper's process stopped (exit code {code})") from None
+            raise MapperProcessError(f"the mapper's process stopped ({self._worker.exit_text()})") from None
         self._in_flight -= 1
         if kind == "error":
             raise payload
@@ -138,24 +128,9 @@ class MapperProcess:
         return payload
 
 
-def _stop(conn: Connection, process: multiprocessing.process.BaseProcess) -> None:
-    try:
-        conn.send(None)
-    except (BrokenPipeError, OSError):
-        pass
-    conn.close()
-    process.join(timeout=10.0)
-    if process.is_alive():
-        process.kill()
-        process.join()
-
-
-def _serve(conn: Connection, parent_end: Connection, mapper: StaticMapper) -> None:
-    """The process: the mapper's calls in the order received, until None or the main process's end."""
-    # the main process decides when a run stops (after the sweep in progress)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    parent_end.close()  # the fork copied it: held open here, the main process's end never ends the pipe
+def _serve(conn: Connection, mapper: StaticMapper) -> None:
+    """The process (:class:`rugslam.forked.ForkedWorker`): the mapper's calls in the order
+    received, until None or the main process's end."""
     # the pipe is read and written by threads of their own while the mapper works: the main
     # process's next sweep is taken in at once (it does not wait, mid-send, for the mapper to
     # finish the previous one), and a reply (a sweep's labels) and the next sweep can be on

@@ -11,22 +11,19 @@ sweep meanwhile, and collects the clusters after the solve: the same clusters, b
 :meth:`LidarDetector.detect_clusters` in the main process gives (``detection.process: false``).
 
 The process is forked when the worker is built (the pipeline builds it before its own threads
-start, so no lock of theirs is copied held), so it holds the pipeline's own detector; it ignores
-Ctrl-C and SIGTERM (the main process stops the run after the sweep in progress, which
-still needs the worker) and ends when the main process closes the pipe or dies.
+start, so no lock of theirs is copied held), so it holds the pipeline's own detector
+(:class:`rugslam.forked.ForkedWorker`: it ignores Ctrl-C, ends with the main process).
 """
 
 from __future__ import annotations
 
-import multiprocessing
-import signal
 import time
-import weakref
 from multiprocessing.connection import Connection
 
 import numpy as np
 
 from rugslam.errors import RugslamError
+from rugslam.forked import ForkedWorker
 from rugslam.objects.detection.lidar import LidarDetector, SweepClusters
 from rugslam.threads import single_threaded_blas
 
@@ -47,17 +44,11 @@ class ClusterWorker:
         self._busy = False
         #: CPU ms the last collected sweep took where it was clustered
         self.cpu_ms = 0.0
-        self._conn: Connection | None = None
-        if process:
-            ctx = multiprocessing.get_context("fork")
-            self._conn, child = ctx.Pipe()
-            # forked: the child has this very detector (its config, its weights), nothing pickled
-            self._process = ctx.Process(
-                target=_serve, args=(child, self._conn, detector), daemon=True, name="rugslam-detect"
-            )
-            self._process.start()
-            child.close()
-            self._finalizer = weakref.finalize(self, _stop, self._conn, self._process)
+        # forked: the process holds this very detector (its config, its weights), nothing pickled
+        self._worker = (
+            ForkedWorker(self, _serve, (detector,), "rugslam-detect", join_s=5.0) if process else None
+        )
+        self._conn = self._worker.conn if process else None
 
     def submit(self, xyz: np.ndarray) -> None:
         """Start on a sweep's points (N, 3) m, deskewed, lidar frame."""
@@ -85,36 +76,22 @@ class ClusterWorker:
         try:
             status, payload, self.cpu_ms = self._conn.recv()
         except (EOFError, OSError):
-            code = self._process.exitcode if self._process.exitcode is not None else "unknown"
-            raise DetectionProcessError(f"the detection process stopped (exit code {code})") from None
+            raise DetectionProcessError(
+                f"the detection process stopped ({self._worker.exit_text()})"
+            ) from None
         if status != "ok":
             raise DetectionProcessError(f"detection failed: {payload}")
         return payload
 
     def close(self) -> None:
         """End the process (idempotent); the inline worker has nothing to end."""
-        if self._conn is not None:
-            self._finalizer()
+        if self._worker is not None:
+            self._worker.close()
 
 
-def _stop(conn: Connection, process: multiprocessing.process.BaseProcess) -> None:
-    try:
-        conn.send(None)
-    except (BrokenPipeError, OSError):
-        pass
-    conn.close()
-    process.join(timeout=5.0)
-    if process.is_alive():
-        process.kill()
-        process.join()
-
-
-def _serve(conn: Connection, parent_end: Connection, detector: LidarDetector) -> None:
-    """The process: cluster each sweep received until None or the main process's end."""
-    # the main process decides when a run stops (Ctrl-C, SIGTERM: after the sweep in progress)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    parent_end.close()  # the fork copied it: held open here, the main process's end never ends the pipe
+def _serve(conn: Connection, detector: LidarDetector) -> None:
+    """The process (:class:`rugslam.forked.ForkedWorker`): cluster each sweep received until None
+    or the main process's end."""
     with single_threaded_blas():
         while True:
             try:
