@@ -259,8 +259,8 @@ class Pipeline:
         """One sweep through every stage."""
         movers = self._movers(frame.sweep.stamp_ns)  # tracked movers' boxes, predicted to now
         predicted = self.odometry.predict(frame, movers)  # the pose predicted, the sweep's motion
-        if self.clusters is not None:  # its deskewed points clustered while it registers
-            self.clusters.submit(predicted.points())
+        if self.clusters is not None:  # deskewed at full resolution and clustered while it registers
+            self.clusters.submit(*predicted.deskew_inputs())
         estimate = self.odometry.register(predicted)  # register, keyframe?
         # object stages add their landmark factors to self.graph here, before the solve
         if estimate.solve:
@@ -274,7 +274,8 @@ class Pipeline:
             # one detection pass down to the lower of the two scores: the tracker and the map
             # each take their own share (_hand_over)
             low = self._lowest_score()
-            clusters = self.clusters.collect()  # lidar frame
+            points, clusters = self.clusters.collect()  # lidar frame
+            result.estimate.use_points(points)
             if self.context is not None:  # the previous sweep's tracks exempt stopped movers
                 self.context.update_tracks(self.tracks[-1] if self.tracks else None)
                 found = self.context.detections(

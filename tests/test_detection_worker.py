@@ -1,4 +1,4 @@
-"""The detection process: the same clusters as in the main process, and a clear error when it is gone."""
+"""The detection process: the deskewed points and clusters of the main process, a clear error when gone."""
 
 from __future__ import annotations
 
@@ -12,6 +12,8 @@ from rugslam.objects.detection.lidar import LidarDetector
 from rugslam.objects.detection.sim_sweeps import iter_labelled_sweeps
 from rugslam.objects.detection.worker import ClusterWorker, DetectionProcessError
 from rugslam.sim.record import record
+from rugslam.slam.deskew import SweepMotion
+from rugslam.slam.odometry import deskewed
 from rugslam.threads import single_threaded_blas
 
 
@@ -25,12 +27,19 @@ def recording(tmp_path_factory):
 def test_the_process_gives_the_clusters_of_the_main_process(recording):
     detector = LidarDetector(DetectionConfig())
     worker = ClusterWorker(detector, process=True)
+    T = np.eye(4)
+    T[:3, 3] = [0.1, 0.02, 0.0]  # 0.1 m over the sweep: the points move by up to that
+    motion = SweepMotion.constant_velocity(T, 0.1)
     try:
-        for sweep in list(iter_labelled_sweeps(recording))[:3]:
-            worker.submit(sweep.xyz)
-            there = worker.collect()
+        for k, sweep in enumerate(list(iter_labelled_sweeps(recording))[:3]):
+            times = np.linspace(0.0, 0.1, len(sweep.xyz))
+            worker.submit(sweep.xyz, times, motion if k else None)  # the first one as it is
+            points, there = worker.collect()
             with single_threaded_blas():  # as the process and rugslam map run it
-                here = detector.detect_clusters(sweep.xyz)
+                expected = deskewed(sweep.xyz, times, motion if k else None)
+                here = detector.detect_clusters(expected)
+            np.testing.assert_array_equal(points, expected)
+            assert (k == 0) == np.array_equal(points, sweep.xyz)
             assert len(here) > 0
             for name in ("boxes", "probs", "counts", "labels"):
                 np.testing.assert_array_equal(getattr(there, name), getattr(here, name))
@@ -46,7 +55,7 @@ def test_a_dead_process_is_one_clear_error(recording):
     worker._worker.process.kill()
     worker._worker.process.join()
     with pytest.raises(DetectionProcessError, match="detection process"):
-        worker.submit(sweep.xyz)
+        worker.submit(sweep.xyz, np.zeros(len(sweep.xyz)), None)
         worker.collect()
     worker.close()
 

@@ -117,9 +117,19 @@ class SweepPrediction:
         the sweep start (full resolution; computed on first use, then kept, and handed on to
         the sweep's :class:`SweepEstimate`)."""
         if self._points is None:
-            xyz, times = self.prepared.xyz, self.prepared.times_s
-            self._points = self.motion.apply(xyz, times) if self.deskewed and len(xyz) else xyz
+            self._points = deskewed(*self.deskew_inputs())
         return self._points
+
+    def deskew_inputs(self) -> tuple[np.ndarray, np.ndarray, SweepMotion | None]:
+        """What :func:`deskewed` makes :meth:`points` of (another process may, meanwhile): the
+        valid points (V, 3) m, their times (V,) s, the motion (None: not deskewed)."""
+        return self.prepared.xyz, self.prepared.times_s, self.motion if self.deskewed else None
+
+
+def deskewed(xyz: np.ndarray, times_s: np.ndarray, motion: SweepMotion | None) -> np.ndarray:
+    """Points (N, 3) m at their times (N,) s moved to the lidar frame at the sweep start by
+    ``motion`` (None, or no points: as they are)."""
+    return motion.apply(xyz, times_s) if motion is not None and len(xyz) else xyz
 
 
 @dataclass
@@ -154,8 +164,13 @@ class SweepEstimate:
         the sweep start (full resolution; computed on first use, then kept)."""
         if self._points is None:
             xyz = np.asarray(self.sweep.xyz, dtype=np.float64)[self.valid]
-            self._points = self.motion.apply(xyz, self.times_s) if self.deskewed and len(xyz) else xyz
+            self._points = deskewed(xyz, self.times_s, self.motion if self.deskewed else None)
         return self._points
+
+    def use_points(self, points: np.ndarray) -> None:
+        """Take :meth:`points` made elsewhere (another process's :func:`deskewed` of the sweep's
+        :meth:`SweepPrediction.deskew_inputs`) instead of deskewing here."""
+        self._points = points
 
 
 @dataclass

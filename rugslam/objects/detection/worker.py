@@ -25,6 +25,8 @@ import numpy as np
 from rugslam.errors import RugslamError
 from rugslam.forked import ForkedWorker
 from rugslam.objects.detection.lidar import LidarDetector, SweepClusters
+from rugslam.slam.deskew import SweepMotion
+from rugslam.slam.odometry import deskewed
 from rugslam.threads import single_threaded_blas
 
 
@@ -40,7 +42,7 @@ class ClusterWorker:
 
     def __init__(self, detector: LidarDetector, process: bool = True) -> None:
         self._detector = None if process else detector
-        self._pending: np.ndarray | None = None  # inline: the submitted sweep
+        self._pending: tuple | None = None  # inline: the submitted sweep
         self._busy = False
         #: CPU ms the last collected sweep took where it was clustered
         self.cpu_ms = 0.0
@@ -50,27 +52,29 @@ class ClusterWorker:
         )
         self._conn = self._worker.conn if process else None
 
-    def submit(self, xyz: np.ndarray) -> None:
-        """Start on a sweep's points (N, 3) m, deskewed, lidar frame."""
+    def submit(self, xyz: np.ndarray, times_s: np.ndarray, motion: SweepMotion | None) -> None:
+        """Start on a sweep: its valid points (N, 3) m in the lidar frame, their times (N,) s and
+        the motion that deskews them (None: they are not deskewed), as
+        :meth:`rugslam.slam.odometry.SweepPrediction.deskew_inputs` gives them."""
         if self._busy:  # a step that failed after submitting: its sweep is dropped
             self.collect()
         self._busy = True
         if self._conn is None:
-            self._pending = xyz
+            self._pending = (xyz, times_s, motion)
             return
         try:
-            self._conn.send(np.ascontiguousarray(xyz, np.float64))
+            self._conn.send((np.ascontiguousarray(xyz, np.float64), times_s, motion))
         except (BrokenPipeError, OSError) as exc:
             raise DetectionProcessError(f"the detection process is gone ({exc})") from None
 
-    def collect(self) -> SweepClusters:
-        """The submitted sweep's clusters (waits for them)."""
+    def collect(self) -> tuple[np.ndarray, SweepClusters]:
+        """The submitted sweep's deskewed points (N, 3) m and their clusters (waits for them)."""
         if not self._busy:
             raise DetectionProcessError("no sweep was submitted")
         self._busy = False
         if self._conn is None:
             t0 = time.thread_time()
-            found = self._detector.detect_clusters(self._pending)
+            found = _deskew_and_cluster(self._detector, *self._pending)
             self.cpu_ms, self._pending = 1e3 * (time.thread_time() - t0), None
             return found
         try:
@@ -95,17 +99,24 @@ def _serve(conn: Connection, detector: LidarDetector) -> None:
     with single_threaded_blas():
         while True:
             try:
-                xyz = conn.recv()
+                sweep = conn.recv()
             except (EOFError, OSError):
                 return
-            if xyz is None:
+            if sweep is None:
                 return
             t0 = time.thread_time()
             try:
-                reply = ("ok", detector.detect_clusters(xyz), 1e3 * (time.thread_time() - t0))
+                reply = ("ok", _deskew_and_cluster(detector, *sweep), 1e3 * (time.thread_time() - t0))
             except Exception as exc:  # handed to the main process, which says what failed
                 reply = ("error", f"{type(exc).__name__}: {exc}", 0.0)
             try:
                 conn.send(reply)
             except (BrokenPipeError, OSError):  # the main process is gone: nothing to say it to
                 return
+
+
+def _deskew_and_cluster(
+    detector: LidarDetector, xyz: np.ndarray, times_s: np.ndarray, motion: SweepMotion | None
+) -> tuple[np.ndarray, SweepClusters]:
+    points = deskewed(xyz, times_s, motion)
+    return points, detector.detect_clusters(points)
