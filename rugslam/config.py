@@ -847,15 +847,15 @@ class MappingConfig(Section):
         "(count; 20 = 2 s at 10 Hz)",
     )
     process: bool = Field(
-        True,
+        False,
         description="run the mapper in a process of its own beside the next sweeps (bool; same "
-        "outputs, labels streamed up to 3 sweeps later; the main process keeps a core to itself; not "
-        "on a 1-core machine: there the thread)",
+        "outputs; on this project's 2-core machine 3-5 % slower than the thread: a sweep's 5 MB "
+        "cross a pipe; not on a 1-core machine)",
     )
     thread: bool = Field(
         True,
-        description="where process is false: run the mapper in a worker thread beside the next sweeps "
-        "(bool; same outputs, labels streamed up to 3 sweeps later; +19 % sweeps/s on 2 cores)",
+        description="run the mapper in a worker thread beside the next sweeps (bool; same outputs, "
+        "labels streamed up to 3 sweeps later; +19 % sweeps/s on 2 cores)",
     )
     box_margin_m: float = Field(0.3, ge=0, description="m, a track's box grown by this sideways and on top")
     floor_margin_m: float = Field(

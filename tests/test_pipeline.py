@@ -184,13 +184,13 @@ def test_the_same_bag_twice_gives_the_same_outputs(recording, tmp_path, capsys):
         assert (tmp_path / "a" / file).read_bytes() == (tmp_path / "b" / file).read_bytes(), file
 
 
-@pytest.mark.parametrize("where", ["thread: true", "thread: false"])
-def test_mapper_process_gives_the_thread_and_inline_outputs(mapped, recording, tmp_path, where):
-    """mapping.process (the default) against the mapper in a thread and inline: the same sweeps
-    through the same mapper, so the same bytes."""
+@pytest.mark.parametrize("where", ["process: true", "thread: false"])
+def test_mapper_thread_gives_the_process_and_inline_outputs(mapped, recording, tmp_path, where):
+    """mapping.thread (the default) against the mapper in a process of its own and inline: the
+    same sweeps through the same mapper, so the same bytes."""
     _, default = mapped
     cfg = tmp_path / "other.yaml"
-    cfg.write_text(f"mapping: {{process: false, {where}}}\n")
+    cfg.write_text(f"mapping: {{{where}}}\n")
     out = tmp_path / "other"
     argv = ["map", str(recording / "bag"), "-o", str(out), "-q", "--config", str(cfg), "--no-report"]
     assert main(argv) == 0

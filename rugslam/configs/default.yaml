@@ -630,9 +630,9 @@ mapping:
   clean: true
   # sweeps held before commit, so late-confirmed and found-again tracks still clean them (count; 20 = 2 s at 10 Hz)
   delay_sweeps: 20
-  # run the mapper in a process of its own beside the next sweeps (bool; same outputs, labels streamed up to 3 sweeps later; the main process keeps a core to itself; not on a 1-core machine: there the thread)
-  process: true
-  # where process is false: run the mapper in a worker thread beside the next sweeps (bool; same outputs, labels streamed up to 3 sweeps later; +19 % sweeps/s on 2 cores)
+  # run the mapper in a process of its own beside the next sweeps (bool; same outputs; on this project's 2-core machine 3-5 % slower than the thread: a sweep's 5 MB cross a pipe; not on a 1-core machine)
+  process: false
+  # run the mapper in a worker thread beside the next sweeps (bool; same outputs, labels streamed up to 3 sweeps later; +19 % sweeps/s on 2 cores)
   thread: true
   # m, a track's box grown by this sideways and on top
   box_margin_m: 0.3

@@ -7,7 +7,10 @@ holds the GIL, tracking, the mapper's own Python) is what bounds the sweeps per 
 process, with MapperThread's interface (``submit``, ``collect``, ``wait``, ``drain``,
 ``finish``) and the reads the pipeline makes of the mapper afterwards (the maps, the times),
 forwarded. Every sweep goes through the same object in the same order, so the outputs are the
-inline mapper's, bit for bit; the labels arrive a sweep or two later.
+inline mapper's, bit for bit; the labels arrive a sweep or two later. It is opt-in
+(``mapping.process``): on this project's 2-core machine the thread is 3-5 % faster, idle or
+beside another job (the README's "Two processes" paragraph), because the numpy work the mapper
+is made of releases the GIL anyway and a sweep's arguments cost a few ms to send.
 
 A sweep's arguments are made in the main process and sent whole (some 5 MB: points, times,
 validity, intensity, tracks), which costs the main process a few ms against the mapper's
