@@ -725,6 +725,22 @@ class DetectionConfig(Section):
     ground_height_m: float = Field(
         0.15, gt=0, description="m, points this close to the local ground surface are ground"
     )
+    ground_slope_seeds: bool = Field(
+        False,
+        description="a cell's ground plane is fitted only to points the slope bound allows from the "
+        "cell's lowest point (an object's points right above its foot do not lift the plane)",
+    )
+    ground_fill_m: float = Field(
+        0.0,
+        ge=0,
+        description="m, half width of the window from which a cell holding an object borrows the ground "
+        "plane of its ground-looking neighbours (0 = off)",
+    )
+    ground_fill_rise_m: float = Field(
+        0.2,
+        gt=0,
+        description="m, a cell's own surface this far above its neighbours' plane is replaced by it",
+    )
     patchwork_sensor_height_m: float = Field(
         1.05, gt=0, description="m, lidar height above the ground (Patchwork++ only)"
     )

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import maximum_filter, minimum_filter
+from scipy.ndimage import maximum_filter, minimum_filter, uniform_filter
 
 from rugslam.config import DetectionConfig
 from rugslam.errors import RugslamError
@@ -147,27 +147,128 @@ def _cell_planes(
     return coef, has
 
 
+@dataclass
+class GroundOptions:
+    """How the per-cell surface is refined (see :func:`ground_from_surface`)."""
+
+    max_slope: float  # m/m, steepest rise the surface may follow
+    ground_height_m: float  # m, points this close above the surface are ground
+    slope_seeds: bool = True  # plane seeds bounded by the slope from the cell's lowest point
+    fill_cells: int = 0  # cells, half width of the window a standing object's cell borrows from; 0 = off
+    fill_rise_m: float = 0.2  # m, a cell's own surface this far above the borrowed one is replaced
+    band_m: tuple[float, float] = (0.1, 2.5)  # m, heights above the ground that are clustered
+
+
+def _lowest_offsets(z: np.ndarray, cell: np.ndarray, offset: np.ndarray, zmin: np.ndarray) -> np.ndarray:
+    """(n_cells, 2) m offset from the cell centre of each cell's lowest point (0 where empty)."""
+    low = np.flatnonzero(z <= zmin[cell])  # zmin was taken from these z: equality is exact
+    out = np.zeros((len(zmin), 2))
+    out[cell[low]] = offset[low]
+    return out
+
+
+def _window_planes(value: np.ndarray, weight: np.ndarray, cell_m: float, half: int) -> tuple[np.ndarray, ...]:
+    """Per cell of an (n, n) grid, the least-squares plane through the weighted ``value`` of the
+    cells within ``half`` cells (a square window): its height at the cell's centre (m) and its
+    slopes along the two grid axes (m/m), and whether the window held at least 3 weighted cells.
+
+    Sums over the window come from box filters, in coordinates relative to each centre; a small
+    ridge on the tilt keeps windows whose cells lie on one line (a single far lidar ring) flat
+    across it.
+    """
+    n = value.shape[0]
+    size = 2 * half + 1
+    u = np.arange(n, dtype=np.float64) * cell_m
+    x, y = np.meshgrid(u, u, indexing="ij")
+    v = np.where(weight > 0, value, 0.0)
+
+    def window_sum(a: np.ndarray) -> np.ndarray:
+        return uniform_filter(a, size=size, mode="constant", cval=0.0) * (size * size)
+
+    s0, sx, sy = window_sum(weight), window_sum(weight * x), window_sum(weight * y)
+    sxx, sxy, syy = window_sum(weight * x * x), window_sum(weight * x * y), window_sum(weight * y * y)
+    sz, sxz, syz = window_sum(weight * v), window_sum(weight * x * v), window_sum(weight * y * v)
+    # move the sums to each window's own centre (x - xc, y - yc)
+    cx_, cy_ = sx - x * s0, sy - y * s0
+    cxx = sxx - 2 * x * sx + x * x * s0
+    cyy = syy - 2 * y * sy + y * y * s0
+    cxy = sxy - x * sy - y * sx + x * y * s0
+    cxz, cyz = sxz - x * sz, syz - y * sz
+    ok = s0 >= 3 - 1e-9
+    ridge = 0.05 * s0 * cell_m * cell_m
+    A = np.stack([s0, cx_, cy_, cx_, cxx + ridge, cxy, cy_, cxy, cyy + ridge], -1).reshape(n, n, 3, 3)
+    b = np.stack([sz, cxz, cyz], -1)
+    coef = np.zeros((n, n, 3))
+    coef[ok] = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]
+    return coef[..., 0], coef[..., 1], coef[..., 2], ok
+
+
 def ground_from_surface(
-    z: np.ndarray, cell: np.ndarray, offset: np.ndarray, zmin: np.ndarray, grid: Grid, max_slope: float,
-    ground_height_m: float,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    z: np.ndarray, cell: np.ndarray, offset: np.ndarray, zmin: np.ndarray, grid: Grid, opt: GroundOptions
+) -> tuple[np.ndarray, np.ndarray]:
     """Ground mask and height above the surface of points on the grid (see the module doc).
 
     ``z`` (M,) m, ``cell`` (M,) their cells, ``offset`` (M, 2) m from the cell centres, ``zmin``
     the lowest-point grid.
+
+    Two refinements guard an object standing in a cell against becoming ground:
+    - ``slope_seeds``: a point can only seed the cell's plane if the slope bound allows it from
+      the cell's lowest point (a leg's points right above the foot cannot be ground; without
+      this they lift the plane by up to 0.5 m and the object's lower half goes with it).
+    - ``fill_cells``: a cell with points in the clustered band, whose own surface lies more than
+      ``fill_rise_m`` above the plane through its ground-looking neighbours (cells with ground
+      points and nothing in the band), takes that plane instead. At range a lidar ring rarely
+      lands on the ground beside an object's feet, and the object's lowest returns were the
+      cell's lowest point, so the surface sat on the object.
     """
+    max_slope, gh = opt.max_slope, opt.ground_height_m
+    n_cells = grid.n * grid.n
     env = ground_surface(zmin.reshape(grid.n, grid.n), grid.cell_m, max_slope).ravel()
     base = env[cell]
     # plane seeds: points within what the cell's own slope allows above its envelope
     rise = max_slope * grid.cell_m
-    seed = np.flatnonzero(z - base <= ground_height_m + rise * np.sqrt(2.0))
-    coef, has = _cell_planes(cell[seed], offset[seed], z[seed], grid.n * grid.n)
+    seed = z - base <= gh + rise * np.sqrt(2.0)
+    if opt.slope_seeds:
+        low = _lowest_offsets(z, cell, offset, zmin)[cell]
+        seed &= z - zmin[cell] <= gh + max_slope * np.hypot(*(offset - low).T)
+    seed = np.flatnonzero(seed)
+    coef, has = _cell_planes(cell[seed], offset[seed], z[seed], n_cells)
     c = coef[cell]
     plane = c[:, 0] + c[:, 1] * offset[:, 0] + c[:, 2] * offset[:, 1]
     # a plane is only trusted near the envelope (a cell of bush tops and ground fits too high)
     use_plane = has[cell] & (np.abs(plane - base) <= rise)
-    height = z - np.where(use_plane, np.maximum(plane, base - ground_height_m), base)
-    return height <= ground_height_m, height
+    height = z - np.where(use_plane, np.maximum(plane, base - gh), base)
+    if opt.fill_cells > 0:
+        height = _fill_standing_cells(z, cell, offset, height, env, coef, has, grid, opt)
+    return height <= gh, height
+
+
+def _fill_standing_cells(
+    z: np.ndarray, cell: np.ndarray, offset: np.ndarray, height: np.ndarray, env: np.ndarray,
+    coef: np.ndarray, has: np.ndarray, grid: Grid, opt: GroundOptions,
+) -> np.ndarray:  # fmt: skip
+    """Heights (M,) m with cells that stand on an object re-based on their neighbours' ground
+    (``fill_cells`` of :func:`ground_from_surface`)."""
+    n_cells = grid.n * grid.n
+    rise = opt.max_slope * grid.cell_m
+    cell_plane = has & (np.abs(coef[:, 0] - env) <= rise)
+    own = np.where(cell_plane, np.maximum(coef[:, 0], env - opt.ground_height_m), env)  # at the centre
+    lo, hi = opt.band_m
+    n_band = np.bincount(cell[(height >= lo) & (height <= hi)], minlength=n_cells)
+    n_ground = np.bincount(cell[height <= opt.ground_height_m], minlength=n_cells)
+    groundlike = (n_ground > 0) & (n_band == 0)
+    centre, gx, gy, ok = (
+        a.ravel()
+        for a in _window_planes(
+            own.reshape(grid.n, grid.n), groundlike.reshape(grid.n, grid.n).astype(np.float64),
+            grid.cell_m, opt.fill_cells,
+        )
+    )  # fmt: skip
+    refill = (n_band > 0) & ok & (own - centre > opt.fill_rise_m)
+    moved = refill[cell]
+    # grid axis 0 is x (Grid.locate packs i * n + j with i from x)
+    borrowed = centre[cell] + gx[cell] * offset[:, 0] + gy[cell] * offset[:, 1]
+    return np.where(moved, z - borrowed, height)
 
 
 def lowest_points(z: np.ndarray, cell: np.ndarray, n_cells: int) -> np.ndarray:
@@ -201,13 +302,21 @@ class LocalGround:
         self.grid = Grid.around(cfg.ground_range_m, cfg.ground_cell_m)
         self.max_slope = float(np.tan(np.radians(cfg.ground_max_slope_deg)))
         self.ground_height_m = cfg.ground_height_m
+        self.options = GroundOptions(
+            self.max_slope,
+            cfg.ground_height_m,
+            cfg.ground_slope_seeds,
+            int(round(cfg.ground_fill_m / cfg.ground_cell_m)),
+            cfg.ground_fill_rise_m,
+            (cfg.min_height_m, cfg.max_height_m),
+        )
 
     def segment(self, xyz: np.ndarray) -> GroundResult:
         """Ground mask and heights above the ground of points (N, 3) m in the sensor frame."""
 
         def surface(_, z: np.ndarray, cell: np.ndarray, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             zmin = lowest_points(z, cell, self.grid.n * self.grid.n)
-            return ground_from_surface(z, cell, offset, zmin, self.grid, self.max_slope, self.ground_height_m)
+            return ground_from_surface(z, cell, offset, zmin, self.grid, self.options)
 
         return _on_grid(xyz, self.grid, surface)
 
