@@ -53,6 +53,18 @@ MIN_POINTS, MAX_RANGE_M, STEEP_DEG = 5, 40.0, 20.0
 AP_MIN_SCORE = 0.05
 #: A stricter reporting threshold, for the false positives and recall it trades.
 STRICT_SCORE = 0.9
+#: m, range bands (from the sensor, bird's-eye) of the recall-by-range rows: < 15, 15-25, >= 25
+RANGE_BANDS_M = (15.0, 25.0)
+
+
+def range_band(range_m: np.ndarray) -> np.ndarray:
+    """(G,) index 0, 1, 2 of the band of RANGE_BANDS_M each range (m) falls in."""
+    return np.searchsorted(np.asarray(RANGE_BANDS_M), range_m, side="right")
+
+
+def band_names() -> tuple[str, ...]:
+    lo, hi = RANGE_BANDS_M
+    return (f"< {lo:g} m", f"{lo:g}-{hi:g} m", f">= {hi:g} m")
 
 
 class GroundScore:
@@ -86,6 +98,8 @@ class ClassScores:
     def __init__(self, thresholds: list[float]) -> None:
         self.scores = {(c, k): DetectionScore(k) for c in CLASSES for k in CRITERIA}
         self.false_pos = dict.fromkeys(thresholds, 0)
+        # per range band: only that band's actors must be found, the others are don't-care
+        self.by_range = {(c, b): DetectionScore("bev:0.5") for c in CLASSES for b in band_names()}
 
     def add(self, boxes: np.ndarray, probs: np.ndarray, gt: np.ndarray, gt_cls: np.ndarray, must: np.ndarray):
         cls = np.argmax(probs, axis=1)
@@ -93,6 +107,11 @@ class ClassScores:
             k = CLASS_NAMES.index(name)
             keep = (cls == k) & (probs[:, k] >= AP_MIN_SCORE)
             mine = gt_cls == sem
+            bands = range_band(np.hypot(gt[mine, 0], gt[mine, 1]))
+            for b, band in enumerate(band_names()):
+                self.by_range[(name, band)].add(
+                    boxes[keep], probs[keep, k], gt[mine], must[mine] & (bands == b)
+                )
             for crit in CRITERIA:
                 tp = self.scores[(name, crit)].add(boxes[keep], probs[keep, k], gt[mine], must[mine])
                 if crit == "bev:0.5":
@@ -112,6 +131,10 @@ class ClassScores:
             for t, n in self.false_pos.items()
         }
         out[f"fp_per_sweep_strict{suffix}"] = self.false_pos[STRICT_SCORE] / max(sweeps, 1)
+        out[f"by_range{suffix}"] = {
+            f"{name} {band}": {"recall": sc.recall(min_score), "positives": sc.positives}
+            for (name, band), sc in self.by_range.items()
+        }
         for (name, crit), sc in self.scores.items():
             out[f"{name} {crit}{suffix}"] = {
                 "ap": sc.ap(),
@@ -242,6 +265,21 @@ def threshold_table(results: dict[str, dict]) -> list[str]:
     return lines
 
 
+def range_table(results: dict[str, dict]) -> list[str]:
+    """Per scenario and class: recall @0.5 m at the operating score in each range band (objects)."""
+    heads = " | ".join(f"recall {b} (objects)" for b in band_names())
+    lines = ["", f"| scenario | class | {heads} |", "|---|---|" + "---|" * len(band_names())]
+    for scen, r in results.items():
+        for suffix in ("", " context"):
+            if f"by_range{suffix}" not in r:
+                continue
+            for name in CLASSES:
+                cells = [r[f"by_range{suffix}"][f"{name} {b}"] for b in band_names()]
+                row = " | ".join(f"{c['recall']:.3f} ({c['positives']})" for c in cells)
+                lines.append(f"| {scen} | {name}{' + context' if suffix else ''} | {row} |")
+    return lines
+
+
 def tables(results: dict[str, dict]) -> str:
     lines = [
         "| scenario | sweeps | class | AP @0.5 m | recall @0.5 m | AP @IoU 0.25 | recall @IoU 0.25 | objects "
@@ -274,6 +312,7 @@ def tables(results: dict[str, dict]) -> str:
                 f"| {r['other_per_sweep']:.3f} | {r['other_on_actor_share']:.2f} |"
             )
     lines += threshold_table(results)
+    lines += range_table(results)
     lines += [
         "",
         "| scenario | ground method | precision | recall | precision > 20 deg | recall > 20 deg | CPU ms |",
