@@ -101,3 +101,64 @@ def test_patchwork_missing_or_present():
     xyz, truth, _ = scene(1)
     p, r = precision_recall(make_ground(cfg).segment(xyz).ground, truth)
     assert p > 0.8 and r > 0.5, (p, r)  # the baseline works; ours is the one held to a bound
+
+
+def standing_person(centre_xy: tuple[float, float], ground_z: float, step_m: float) -> np.ndarray:
+    """Points (M, 3) of a person's surface (0.35 x 0.6 m, 1.75 m tall) standing at ``ground_z``:
+    the side facing the sensor at the origin, sampled every ``step_m`` (a lidar's rings and columns)."""
+    cx, cy = centre_xy
+    r = np.hypot(cx, cy)
+    u, v = np.array([cx, cy]) / r, np.array([-cy, cx]) / r  # towards the sensor's far side, across
+    across = np.arange(-0.3, 0.3 + 1e-9, step_m)
+    up = np.arange(0.0, 1.75 + 1e-9, step_m)
+    a, h = np.meshgrid(across, up)
+    xy = np.array([cx, cy]) - 0.175 * u + a.ravel()[:, None] * v
+    return np.column_stack([xy, ground_z + h.ravel()])
+
+
+def test_leg_points_do_not_lift_the_cell_plane():
+    """A near person on dense ground: its points right above its feet must not seed the cell's plane."""
+    rng = np.random.default_rng(3)
+    g = rng.uniform(-12.0, 12.0, (40000, 2))
+    ground = np.column_stack([g, np.full(len(g), -1.0) + rng.normal(0, 0.01, len(g))])
+    person = standing_person((8.1, 0.1), -1.0, 0.04)
+    xyz = np.concatenate([ground, person])
+    truth_h = person[:, 2] + 1.0
+    for seeds, expect_kept in ((False, False), (True, True)):
+        res = LocalGround(DetectionConfig(ground_slope_seeds=seeds, ground_fill_m=0.0)).segment(xyz)
+        h = res.height[len(ground) :]
+        tall = truth_h >= 0.25  # points a detector needs: they stand clear of any ground threshold
+        kept = np.mean(~res.ground[len(ground) :][tall] & (h[tall] >= 0.1))
+        # measured: 0.84 without (the plane through feet and legs sits 0.34 m up), 1.00 with
+        assert (kept > 0.98) == expect_kept, (seeds, kept)
+    # the feet's lowest 0.27 m still seed the plane: heights come out 0.11 m short (was 0.34)
+    assert np.median(np.abs(h - truth_h)) < 0.15
+    assert np.mean(res.ground[: len(ground)]) > 0.99
+
+
+def test_far_person_on_a_slope_borrows_the_ground_beside_it():
+    """At 20 m the lidar's ground rings lie metres apart and the person hides the ring at its feet:
+    the cells under it hold only its own points. They take the plane of the ring cells beside it."""
+    slope = np.tan(np.radians(15.0))
+
+    def z_of(x: np.ndarray) -> np.ndarray:
+        return -1.0 + slope * (x - 2.0)
+
+    rings = []
+    for r in (16.5, 18.0, 20.0, 22.5, 25.5):  # ranges where successive rings meet the ground
+        a = np.arange(-0.4, 0.4, 0.0035)  # 0.2 deg columns
+        x, y = r * np.cos(a), r * np.sin(a)
+        hidden = (r == 20.0) & (np.abs(y) < 0.45)  # behind the person (and its own feet)
+        rings.append(np.column_stack([x, y, z_of(x)])[~hidden])
+    ground = np.concatenate(rings)
+    person = standing_person((20.0, 0.0), z_of(np.array(20.0)), 0.07)
+    person = person[person[:, 2] - z_of(person[:, 0]) >= 0.3]  # its lowest 0.3 m hidden by grass
+    xyz = np.concatenate([ground, person])
+    truth_h = person[:, 2] - z_of(person[:, 0])
+    for fill_m, expect_kept in ((0.0, False), (1.5, True)):
+        res = LocalGround(DetectionConfig(ground_slope_seeds=True, ground_fill_m=fill_m)).segment(xyz)
+        h = res.height[len(ground) :]
+        ok = ~res.ground[len(ground) :] & (np.abs(h - truth_h) < 0.1)
+        # without: the person's lowest returns are its cells' ground, all its heights 0.3 m short
+        assert (np.mean(ok) > 0.95) == expect_kept, (fill_m, np.mean(ok))
+    assert np.mean(res.ground[: len(ground)]) > 0.99

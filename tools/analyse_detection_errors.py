@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rugslam.config import DetectionConfig
+from rugslam.config import DetectionConfig, load_config
 from rugslam.objects.detection.context import SceneMemory
 from rugslam.objects.detection.lidar import CLASS_NAMES, LidarDetector, cluster_sweep
 from rugslam.objects.detection.sim_sweeps import iter_labelled_sweeps
@@ -202,6 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("recording", help="a simulator recording folder (bag/ and ground_truth/)")
     parser.add_argument("--every", type=int, default=3, help="use every n-th sweep")
     parser.add_argument("--weights", default=None)
+    parser.add_argument("--config", default=None, help="YAML overrides; its detection section is used")
     parser.add_argument("--context", action="store_true", help="the scene's memory evidence per true kind")
     parser.add_argument(
         "--vary", action="append", default=[], metavar="KEY=V1,V2",
@@ -212,7 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     if not (rec / "ground_truth" / "objects.csv").is_file():
         print(f"error: {rec} is not a simulator recording", file=sys.stderr)
         return 2
-    cfg = DetectionConfig(weights=args.weights)
+    cfg = load_config(args.config).detection
+    if args.weights:
+        cfg = cfg.model_copy(update={"weights": args.weights})
     if args.context:
         out = analyse_context(rec, cfg, args.every, parse_variants(args.vary))
     else:

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rugslam.config import DetectionConfig
+from rugslam.config import DetectionConfig, load_config
 from rugslam.io.weights import save_weights
 from rugslam.objects.detection.classifier import (
     CLASS_NAMES,
@@ -305,6 +305,9 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     parser.add_argument("--cache", default=None, help="folder of per-recording cluster .npz: read or written")
     parser.add_argument(
+        "--config", default=None, help="YAML overrides; its detection section clusters the recordings"
+    )
+    parser.add_argument(
         "-o", "--output", default=str(DEFAULT_WEIGHTS), help="weights file (.pt; .json beside)"
     )
     args = parser.parse_args(argv)
@@ -316,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    cfg = DetectionConfig()
+    cfg = load_config(args.config).detection
     work = Path(args.work)
     cache = Path(args.cache) if args.cache else None
     started = time.process_time()

@@ -36,6 +36,8 @@ MIN_PLANE_POINTS = 4
 OPENING_CELLS = 5
 #: m/m, the bound (45 deg) that keeps the opening from following up wide canopies.
 STEEP_SLOPE = float(np.tan(np.radians(45.0)))
+#: Sub-cells per cell side whose lowest point bounds a plane seed (0.5 m cells: 0.1 m sub-cells).
+FINE_CELLS = 5
 
 
 @dataclass
@@ -153,18 +155,20 @@ class GroundOptions:
 
     max_slope: float  # m/m, steepest rise the surface may follow
     ground_height_m: float  # m, points this close above the surface are ground
-    slope_seeds: bool = True  # plane seeds bounded by the slope from the cell's lowest point
+    slope_seeds: bool = True  # plane seeds bounded by the slope from their sub-cell's lowest point
     fill_cells: int = 0  # cells, half width of the window a standing object's cell borrows from; 0 = off
     fill_rise_m: float = 0.2  # m, a cell's own surface this far above the borrowed one is replaced
     band_m: tuple[float, float] = (0.1, 2.5)  # m, heights above the ground that are clustered
 
 
-def _lowest_offsets(z: np.ndarray, cell: np.ndarray, offset: np.ndarray, zmin: np.ndarray) -> np.ndarray:
-    """(n_cells, 2) m offset from the cell centre of each cell's lowest point (0 where empty)."""
-    low = np.flatnonzero(z <= zmin[cell])  # zmin was taken from these z: equality is exact
-    out = np.zeros((len(zmin), 2))
-    out[cell[low]] = offset[low]
-    return out
+def fine_lowest(z: np.ndarray, cell: np.ndarray, offset: np.ndarray, cell_m: float, n_cells: int) -> np.ndarray:
+    """(M,) m, the lowest z among the points in each point's sub-cell (``FINE_CELLS`` x ``FINE_CELLS``
+    sub-cells per cell): what lies right below a point, where ground cannot rise steeply."""
+    sub = np.clip(((offset + cell_m / 2) * (FINE_CELLS / cell_m)).astype(np.int64), 0, FINE_CELLS - 1)
+    key = (cell * FINE_CELLS + sub[:, 0]) * FINE_CELLS + sub[:, 1]
+    low = np.full(n_cells * FINE_CELLS * FINE_CELLS, np.inf, np.float32)
+    np.minimum.at(low, key, z.astype(np.float32))
+    return low[key].astype(np.float64)
 
 
 def _window_planes(value: np.ndarray, weight: np.ndarray, cell_m: float, half: int) -> tuple[np.ndarray, ...]:
@@ -213,8 +217,9 @@ def ground_from_surface(
 
     Two refinements guard an object standing in a cell against becoming ground:
     - ``slope_seeds``: a point can only seed the cell's plane if the slope bound allows it from
-      the cell's lowest point (a leg's points right above the foot cannot be ground; without
-      this they lift the plane by up to 0.5 m and the object's lower half goes with it).
+      the lowest point of its sub-cell (``FINE_CELLS`` per cell side, 0.1 m): a leg's points
+      right above the foot cannot be ground; without this they lift the plane by up to 0.5 m
+      and the object's lower half goes with it.
     - ``fill_cells``: a cell with points in the clustered band, whose own surface lies more than
       ``fill_rise_m`` above the plane through its ground-looking neighbours (cells with ground
       points and nothing in the band), takes that plane instead. At range a lidar ring rarely
@@ -229,8 +234,9 @@ def ground_from_surface(
     rise = max_slope * grid.cell_m
     seed = z - base <= gh + rise * np.sqrt(2.0)
     if opt.slope_seeds:
-        low = _lowest_offsets(z, cell, offset, zmin)[cell]
-        seed &= z - zmin[cell] <= gh + max_slope * np.hypot(*(offset - low).T)
+        fine_m = grid.cell_m / FINE_CELLS
+        below = fine_lowest(z, cell, offset, grid.cell_m, n_cells)
+        seed &= z - below <= gh + max_slope * fine_m * np.sqrt(2.0)
     seed = np.flatnonzero(seed)
     coef, has = _cell_planes(cell[seed], offset[seed], z[seed], n_cells)
     c = coef[cell]
@@ -264,10 +270,10 @@ def _fill_standing_cells(
             grid.cell_m, opt.fill_cells,
         )
     )  # fmt: skip
-    refill = (n_band > 0) & ok & (own - centre > opt.fill_rise_m)
-    moved = refill[cell]
     # grid axis 0 is x (Grid.locate packs i * n + j with i from x)
     borrowed = centre[cell] + gx[cell] * offset[:, 0] + gy[cell] * offset[:, 1]
+    # per point: a cell's plane may be tilted up by the object's lowest returns on one side only
+    moved = ((n_band > 0) & ok)[cell] & (z - height - borrowed > opt.fill_rise_m)
     return np.where(moved, z - borrowed, height)
 
 
