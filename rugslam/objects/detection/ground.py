@@ -161,7 +161,9 @@ class GroundOptions:
     band_m: tuple[float, float] = (0.1, 2.5)  # m, heights above the ground that are clustered
 
 
-def fine_lowest(z: np.ndarray, cell: np.ndarray, offset: np.ndarray, cell_m: float, n_cells: int) -> np.ndarray:
+def fine_lowest(
+    z: np.ndarray, cell: np.ndarray, offset: np.ndarray, cell_m: float, n_cells: int
+) -> np.ndarray:
     """(M,) m, the lowest z among the points in each point's sub-cell (``FINE_CELLS`` x ``FINE_CELLS``
     sub-cells per cell): what lies right below a point, where ground cannot rise steeply."""
     sub = np.clip(((offset + cell_m / 2) * (FINE_CELLS / cell_m)).astype(np.int64), 0, FINE_CELLS - 1)
