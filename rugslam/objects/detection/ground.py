@@ -173,14 +173,17 @@ def fine_lowest(
     return low[key].astype(np.float64)
 
 
-def _window_planes(value: np.ndarray, weight: np.ndarray, cell_m: float, half: int) -> tuple[np.ndarray, ...]:
-    """Per cell of an (n, n) grid, the least-squares plane through the weighted ``value`` of the
-    cells within ``half`` cells (a square window): its height at the cell's centre (m) and its
-    slopes along the two grid axes (m/m), and whether the window held at least 3 weighted cells.
+def _window_planes(
+    value: np.ndarray, weight: np.ndarray, cell_m: float, half: int, where: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """At the flat cells ``where`` of an (n, n) grid, the least-squares plane through the weighted
+    ``value`` of the cells within ``half`` cells (a square window): its height at the cell's
+    centre (m), its slopes along the two grid axes (m/m), and whether the window held at least
+    3 weighted cells.
 
-    Sums over the window come from box filters, in coordinates relative to each centre; a small
-    ridge on the tilt keeps windows whose cells lie on one line (a single far lidar ring) flat
-    across it.
+    Sums over the window come from box filters, taken in coordinates relative to each centre; a
+    small ridge on the tilt keeps windows whose cells lie on one line (a single far lidar ring)
+    flat across it. Only the asked cells' 3 x 3 systems are solved.
     """
     n = value.shape[0]
     size = 2 * half + 1
@@ -189,24 +192,26 @@ def _window_planes(value: np.ndarray, weight: np.ndarray, cell_m: float, half: i
     v = np.where(weight > 0, value, 0.0)
 
     def window_sum(a: np.ndarray) -> np.ndarray:
-        return uniform_filter(a, size=size, mode="constant", cval=0.0) * (size * size)
+        return (uniform_filter(a, size=size, mode="constant", cval=0.0) * (size * size)).ravel()[where]
 
-    s0, sx, sy = window_sum(weight), window_sum(weight * x), window_sum(weight * y)
-    sxx, sxy, syy = window_sum(weight * x * x), window_sum(weight * x * y), window_sum(weight * y * y)
-    sz, sxz, syz = window_sum(weight * v), window_sum(weight * x * v), window_sum(weight * y * v)
+    w = weight
+    s0, sx, sy = window_sum(w), window_sum(w * x), window_sum(w * y)
+    sxx, sxy, syy = window_sum(w * x * x), window_sum(w * x * y), window_sum(w * y * y)
+    sz, sxz, syz = window_sum(w * v), window_sum(w * x * v), window_sum(w * y * v)
+    xc, yc = x.ravel()[where], y.ravel()[where]
     # move the sums to each window's own centre (x - xc, y - yc)
-    cx_, cy_ = sx - x * s0, sy - y * s0
-    cxx = sxx - 2 * x * sx + x * x * s0
-    cyy = syy - 2 * y * sy + y * y * s0
-    cxy = sxy - x * sy - y * sx + x * y * s0
-    cxz, cyz = sxz - x * sz, syz - y * sz
+    cx_, cy_ = sx - xc * s0, sy - yc * s0
+    cxx = sxx - 2 * xc * sx + xc * xc * s0
+    cyy = syy - 2 * yc * sy + yc * yc * s0
+    cxy = sxy - xc * sy - yc * sx + xc * yc * s0
+    cxz, cyz = sxz - xc * sz, syz - yc * sz
     ok = s0 >= 3 - 1e-9
     ridge = 0.05 * s0 * cell_m * cell_m
-    A = np.stack([s0, cx_, cy_, cx_, cxx + ridge, cxy, cy_, cxy, cyy + ridge], -1).reshape(n, n, 3, 3)
+    A = np.stack([s0, cx_, cy_, cx_, cxx + ridge, cxy, cy_, cxy, cyy + ridge], -1).reshape(-1, 3, 3)
     b = np.stack([sz, cxz, cyz], -1)
-    coef = np.zeros((n, n, 3))
+    coef = np.zeros((len(s0), 3))
     coef[ok] = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]
-    return coef[..., 0], coef[..., 1], coef[..., 2], ok
+    return coef[:, 0], coef[:, 1], coef[:, 2], ok
 
 
 def ground_from_surface(
@@ -265,17 +270,17 @@ def _fill_standing_cells(
     n_band = np.bincount(cell[(height >= lo) & (height <= hi)], minlength=n_cells)
     n_ground = np.bincount(cell[height <= opt.ground_height_m], minlength=n_cells)
     groundlike = (n_ground > 0) & (n_band == 0)
-    centre, gx, gy, ok = (
-        a.ravel()
-        for a in _window_planes(
-            own.reshape(grid.n, grid.n), groundlike.reshape(grid.n, grid.n).astype(np.float64),
-            grid.cell_m, opt.fill_cells,
-        )
+    candidate = np.flatnonzero(n_band > 0)
+    fit = np.zeros((4, n_cells))
+    fit[:, candidate] = _window_planes(
+        own.reshape(grid.n, grid.n), groundlike.reshape(grid.n, grid.n).astype(np.float64),
+        grid.cell_m, opt.fill_cells, candidate,
     )  # fmt: skip
+    centre, gx, gy, ok = fit[0], fit[1], fit[2], fit[3] > 0
     # grid axis 0 is x (Grid.locate packs i * n + j with i from x)
     borrowed = centre[cell] + gx[cell] * offset[:, 0] + gy[cell] * offset[:, 1]
     # per point: a cell's plane may be tilted up by the object's lowest returns on one side only
-    moved = ((n_band > 0) & ok)[cell] & (z - height - borrowed > opt.fill_rise_m)
+    moved = ok[cell] & (z - height - borrowed > opt.fill_rise_m)
     return np.where(moved, z - borrowed, height)
 
 
