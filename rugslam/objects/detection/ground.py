@@ -277,11 +277,16 @@ def _fill_standing_cells(
         grid.cell_m, opt.fill_cells, candidate,
     )  # fmt: skip
     centre, gx, gy, ok = fit[0], fit[1], fit[2], fit[3] > 0
+    # only the points of cells with a plane to borrow (a few per cent of a sweep)
+    pts = np.flatnonzero(ok[cell])
+    c = cell[pts]
     # grid axis 0 is x (Grid.locate packs i * n + j with i from x)
-    borrowed = centre[cell] + gx[cell] * offset[:, 0] + gy[cell] * offset[:, 1]
+    borrowed = centre[c] + gx[c] * offset[pts, 0] + gy[c] * offset[pts, 1]
     # per point: a cell's plane may be tilted up by the object's lowest returns on one side only
-    moved = ok[cell] & (z - height - borrowed > opt.fill_rise_m)
-    return np.where(moved, z - borrowed, height)
+    moved = z[pts] - height[pts] - borrowed > opt.fill_rise_m
+    out = height.copy()
+    out[pts[moved]] = z[pts[moved]] - borrowed[moved]
+    return out
 
 
 def lowest_points(z: np.ndarray, cell: np.ndarray, n_cells: int) -> np.ndarray:
