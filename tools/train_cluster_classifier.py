@@ -19,6 +19,7 @@ weights by default.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import subprocess
 import sys
@@ -161,9 +162,14 @@ def cached_dataset(
     log,
     max_sweeps: int | None = None,
 ) -> ClusterSet:
-    """cluster_dataset of a recording, read from / written to ``cache`` (a folder) when given."""
+    """cluster_dataset of a recording, read from / written to ``cache`` (a folder) when given.
+
+    The file name carries a hash of the detection config that clusters the sweeps (ground and
+    clustering settings), so a cache made with other settings is not read back."""
     upto = f"_first{max_sweeps}" if max_sweeps is not None else ""
-    path = cache / f"{recording.name}_every{every}_p{n_points}{upto}.npz" if cache else None
+    settings = hashlib.sha1(cfg.model_dump_json().encode()).hexdigest()[:8]
+    name = f"{recording.name}_every{every}_p{n_points}{upto}_{settings}.npz"
+    path = cache / name if cache else None
     if path is not None and path.is_file():
         d = np.load(path)
         data = ClusterSet(d["x"], d["points"], d["y"], d["boxes"])
