@@ -726,15 +726,16 @@ class DetectionConfig(Section):
         0.15, gt=0, description="m, points this close to the local ground surface are ground"
     )
     ground_slope_seeds: bool = Field(
-        True,
-        description="a cell's ground plane is fitted only to points the slope bound allows from the "
-        "cell's lowest point (an object's points right above its foot do not lift the plane)",
+        False,
+        description="a cell's ground plane is fitted only to points the slope bound allows from the lowest "
+        "point of their 0.1 m sub-cell (an object's points right above its foot do not lift the plane); "
+        "opt-in: tools/configs/ground_fill.yaml",
     )
     ground_fill_m: float = Field(
-        1.5,
+        0.0,
         ge=0,
         description="m, half width of the window from which a cell holding an object borrows the ground "
-        "plane of its ground-looking neighbours (0 = off)",
+        "plane of its ground-looking neighbours (0 = off; opt-in 1.5: tools/configs/ground_fill.yaml)",
     )
     ground_fill_rise_m: float = Field(
         0.2,

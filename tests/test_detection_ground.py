@@ -124,7 +124,7 @@ def test_leg_points_do_not_lift_the_cell_plane():
     person = standing_person((8.1, 0.1), -1.0, 0.04)
     xyz = np.concatenate([ground, person])
     truth_h = person[:, 2] + 1.0
-    for seeds, expect_kept in ((False, False), (True, True)):  # the default: True
+    for seeds, expect_kept in ((False, False), (True, True)):  # the default: False (opt-in)
         res = LocalGround(DetectionConfig(ground_slope_seeds=seeds, ground_fill_m=0.0)).segment(xyz)
         h = res.height[len(ground) :]
         tall = truth_h >= 0.25  # points a detector needs: they stand clear of any ground threshold
@@ -155,11 +155,25 @@ def test_far_person_on_a_slope_borrows_the_ground_beside_it():
     person = person[person[:, 2] - z_of(person[:, 0]) >= 0.3]  # its lowest 0.3 m hidden by grass
     xyz = np.concatenate([ground, person])
     truth_h = person[:, 2] - z_of(person[:, 0])
-    off = DetectionConfig(ground_fill_m=0.0)
-    for cfg, expect_kept in ((off, False), (DetectionConfig(), True)):  # the default fills, 1.5 m
+    off = DetectionConfig(ground_slope_seeds=True, ground_fill_m=0.0)
+    on = DetectionConfig(ground_slope_seeds=True, ground_fill_m=1.5)  # tools/configs/ground_fill.yaml
+    for cfg, expect_kept in ((off, False), (on, True)):
         res = LocalGround(cfg).segment(xyz)
         h = res.height[len(ground) :]
         ok = ~res.ground[len(ground) :] & (np.abs(h - truth_h) < 0.1)
         # without: the person's lowest returns are its cells' ground, all its heights 0.3 m short
         assert (np.mean(ok) > 0.95) == expect_kept, (cfg.ground_fill_m, np.mean(ok))
     assert np.mean(res.ground[: len(ground)]) > 0.99
+
+
+def test_ground_refinements_are_opt_in():
+    """The defaults keep the ground the shipped MLP was trained on (the refined ground scored worse
+    end to end on a held-out training scenario); tools/configs/ground_fill.yaml turns both on."""
+    from pathlib import Path
+
+    from rugslam.config import load_config
+
+    cfg = DetectionConfig()
+    assert not cfg.ground_slope_seeds and cfg.ground_fill_m == 0.0
+    on = load_config(Path(__file__).parents[1] / "tools/configs/ground_fill.yaml").detection
+    assert on.ground_slope_seeds and on.ground_fill_m == 1.5

@@ -524,10 +524,10 @@ detection:
   ground_max_slope_deg: 40.0
   # m, points this close to the local ground surface are ground
   ground_height_m: 0.15
-  # a cell's ground plane is fitted only to points the slope bound allows from the cell's lowest point (an object's points right above its foot do not lift the plane)
-  ground_slope_seeds: true
-  # m, half width of the window from which a cell holding an object borrows the ground plane of its ground-looking neighbours (0 = off)
-  ground_fill_m: 1.5
+  # a cell's ground plane is fitted only to points the slope bound allows from the lowest point of their 0.1 m sub-cell (an object's points right above its foot do not lift the plane); opt-in: tools/configs/ground_fill.yaml
+  ground_slope_seeds: false
+  # m, half width of the window from which a cell holding an object borrows the ground plane of its ground-looking neighbours (0 = off; opt-in 1.5: tools/configs/ground_fill.yaml)
+  ground_fill_m: 0.0
   # m, a cell's own surface this far above its neighbours' plane is replaced by it
   ground_fill_rise_m: 0.2
   # m, lidar height above the ground (Patchwork++ only)

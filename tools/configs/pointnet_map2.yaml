@@ -1,3 +1,2 @@
-# the PointNet weights were trained on the ground before its fill (README, "Far objects and the ground")
-detection: {classifier: pointnet, ground_slope_seeds: false, ground_fill_m: 0.0}
+detection: {classifier: pointnet}
 mapping: {detection_min_score: 0.2}
