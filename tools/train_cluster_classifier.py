@@ -19,6 +19,7 @@ weights by default.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import subprocess
 import sys
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rugslam.config import DetectionConfig
+from rugslam.config import DetectionConfig, load_config
 from rugslam.io.weights import save_weights
 from rugslam.objects.detection.classifier import (
     CLASS_NAMES,
@@ -161,9 +162,14 @@ def cached_dataset(
     log,
     max_sweeps: int | None = None,
 ) -> ClusterSet:
-    """cluster_dataset of a recording, read from / written to ``cache`` (a folder) when given."""
+    """cluster_dataset of a recording, read from / written to ``cache`` (a folder) when given.
+
+    The file name carries a hash of the detection config that clusters the sweeps (ground and
+    clustering settings), so a cache made with other settings is not read back."""
     upto = f"_first{max_sweeps}" if max_sweeps is not None else ""
-    path = cache / f"{recording.name}_every{every}_p{n_points}{upto}.npz" if cache else None
+    settings = hashlib.sha1(cfg.model_dump_json().encode()).hexdigest()[:8]
+    name = f"{recording.name}_every{every}_p{n_points}{upto}_{settings}.npz"
+    path = cache / name if cache else None
     if path is not None and path.is_file():
         d = np.load(path)
         data = ClusterSet(d["x"], d["points"], d["y"], d["boxes"])
@@ -305,6 +311,9 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     parser.add_argument("--cache", default=None, help="folder of per-recording cluster .npz: read or written")
     parser.add_argument(
+        "--config", default=None, help="YAML overrides; its detection section clusters the recordings"
+    )
+    parser.add_argument(
         "-o", "--output", default=str(DEFAULT_WEIGHTS), help="weights file (.pt; .json beside)"
     )
     args = parser.parse_args(argv)
@@ -316,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     def log(msg: str) -> None:
         print(msg, file=sys.stderr, flush=True)
 
-    cfg = DetectionConfig()
+    cfg = load_config(args.config).detection
     work = Path(args.work)
     cache = Path(args.cache) if args.cache else None
     started = time.process_time()
