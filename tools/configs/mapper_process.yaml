@@ -1,0 +1,3 @@
+# the static mapper in a process of its own (mapping.process), its detection process as by default
+mapping:
+  process: true
