@@ -75,7 +75,11 @@ def main(argv: list[str] | None = None) -> int:
                         rows.append(
                             (recording.name, label, k + 1, rate, 1e3 * cpu / sweeps, os.getloadavg()[0])
                         )
-                        print(f"{recording.name} {label} run {k + 1}: {rate:.2f} sweeps/s", file=sys.stderr)
+                        print(  # as it goes: an interrupted benchmark keeps what it measured
+                            f"{recording.name} {label} run {k + 1}: {rate:.2f} sweeps/s, "
+                            f"{1e3 * cpu / sweeps:.0f} CPU ms/sweep",
+                            file=sys.stderr,
+                        )
     finally:
         for h in hogs:
             h.kill()
