@@ -194,3 +194,26 @@ def test_real_kitti_scans_match_plain_scan_to_scan(shared_data, tmp_path):
     found = kitti(shared_data, tmp_path)
     assert found["pairs"] == 5 and found["max_cm"] < 2.0 and found["max_deg"] < 0.2
     assert 0.5 < found["mean_step_m"] < 1.0  # the car drives about 0.7 m a scan
+
+
+def test_points_beyond_the_maps_reach_do_not_fail_a_right_registration(scene):
+    """A robot that comes out onto open ground sees far, beyond the local map's radius, where the
+    map holds nothing (sim05 failed 230 of its 300 sweeps so, ATE 1.12 m): within reach the
+    sweep is as aligned as ever, and only that is judged."""
+    target, source, truth = scene
+    rng = np.random.default_rng(3)
+    far = 2 * len(source)  # open ground at 35-80 m, twice the near sweep
+    angle, distance = rng.uniform(0, 2 * np.pi, far), rng.uniform(35.0, 80.0, far)
+    ground = np.column_stack([distance * np.cos(angle), distance * np.sin(angle), np.zeros(far)])
+    seen_far = np.concatenate([source, ground])
+    prepared = Target(source, RegistrationSettings(voxel_m=0.5), downsample=False)
+    wide = Target(seen_far, RegistrationSettings(voxel_m=0.5), downsample=False)
+    for reach, passes in ((30.0, True), (1000.0, False)):  # 1000 m: every point judged
+        verifier = Verifier(_settings(map_radius_m=reach))
+        for _ in range(3):  # the run so far, near sweeps
+            assert verifier.run(prepared, source, target, truth, truth, threshold_m=1.0).ok
+        outcome = verifier.run(wide, seen_far, target, truth, truth, threshold_m=1.0)
+        assert outcome.ok is passes, (reach, outcome.verified.aligned_fraction, verifier.bar)
+        if passes:
+            E = np.linalg.inv(truth) @ outcome.registration.T_target_source
+            assert np.linalg.norm(E[:3, 3]) < 0.05

@@ -4,13 +4,16 @@ A registration's own inlier count is no evidence: it counts correspondences with
 threshold it was run with, and an adaptive threshold that has grown to tens of metres makes
 every point an inlier. Each registration is judged instead by:
 
-- the **aligned fraction**: the share of the sweep's points that lie within a fixed, tight
-  ``check_distance_m`` of the map's local surface (point-to-plane, so a sparse lidar's points
-  between the map's rings count) after registration. A wrong minimum leaves much of the sweep
-  in the air: right ones score 0.97-1.0 on the real lidar-only set, 0.88-0.95 on a simulated
-  16-beam lidar and 0.70-0.80 in the simulated forest (leaves are noisy), while the ground
-  stays on its plane under a wrong yaw. So the bar is relative: ``aligned_drop`` times the
-  median of the last passing sweeps, and at least ``min_aligned_fraction``;
+- the **aligned fraction**: the share of the sweep's points within the local map's reach
+  (``reach_m`` of the sensor: the map holds nothing farther, so a point out there says
+  nothing either way) that lie within a fixed, tight ``check_distance_m`` of the map's local
+  surface (point-to-plane, so a sparse lidar's points between the map's rings count) after
+  registration. A wrong minimum leaves much of the sweep in the air: right ones score
+  0.97-1.0 on the real lidar-only set, 0.88-0.95 on a simulated 16-beam lidar, and in the
+  simulated forest 0.70-0.90 of all the points but 0.90-1.0 of those within reach (sim05;
+  leaves are noisy), while the ground stays on its plane under a wrong yaw. So the bar is
+  relative: ``aligned_drop`` times the median of the last passing sweeps, and at least
+  ``min_aligned_fraction``;
 - **agreement with the IMU**, when there is one: the registered rotation since the previous
   sweep may differ from the IMU's by at most ``max_imu_disagreement_rad`` (the gyro is right
   to a fraction of a degree over 0.1 s; lidar wrong minima are off by tens);
@@ -56,6 +59,7 @@ class CheckSettings:
             recovery_yaw_step_rad=slam.recovery_yaw_step_rad,
             recovery_max_yaw_rad=slam.recovery_max_yaw_rad,
             recovery=slam.recovery,
+            reach_m=slam.map_radius_m,
         )
 
     check_distance_m: float
@@ -67,6 +71,10 @@ class CheckSettings:
     recovery_yaw_step_rad: float
     recovery_max_yaw_rad: float
     recovery: bool = True
+    # m, range within which the sweep's points are checked: the local map's radius. Without it,
+    # a robot that comes out onto open ground and sees far (sim05: a third of the sweep beyond
+    # 50 m within 2 s) fails right registrations, whose points within reach are 0.90 aligned
+    reach_m: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -134,6 +142,13 @@ def aligned_fraction(points: np.ndarray, T: np.ndarray, target: Target, distance
     off_plane = np.abs(np.einsum("mi,mi->m", moved - centre, normal))
     near = found & (sq[:, 0] <= (4.0 * distance_m) ** 2)
     return float(np.mean(near & (off_plane <= distance_m)))
+
+
+def within_range(points: np.ndarray, range_m: float) -> np.ndarray:
+    """The points (N, 3) m of the sensor's frame within ``range_m`` of its origin."""
+    if not math.isfinite(range_m):
+        return points
+    return points[np.einsum("ij,ij->i", points, points) <= range_m * range_m]
 
 
 def least_spread_directions(S: np.ndarray) -> np.ndarray:
@@ -253,6 +268,7 @@ class Verifier:
         ``T_prev`` is the previous sweep's pose (the no-motion guess); ``R_imu`` the IMU's
         rotation from the previous sweep to this one (None without IMU).
         """
+        points = within_range(points, self.settings.reach_m)  # what the map can judge
         best = self._attempt(source, points, target, T_pred, threshold_m, T_prev, R_imu)
         if best is not None and self._passes(best):
             return self._done(Outcome(best, True, False, 1))
