@@ -70,7 +70,10 @@ def test_map_writes_every_output(mapped, recording, capsys):
     assert summary["sweeps"] == len(gt) and summary["failed_registrations"] == 0 and not summary["warnings"]
     assert summary["stage_ms"]["registration"]["mean"] > 0 and len(summary["config_sha256"]) == 64
     page = (out / "report.html").read_text()  # written after the run, self-contained
-    assert page.startswith("<!DOCTYPE html>") and "data:image/png;base64," in page and "http" not in page
+    assert page.startswith("<!DOCTYPE html>") and "data:image/png;base64," in page
+    # no address to fetch; not a bare "http": the images' base64 holds those four letters by chance
+    # (about one run in 25, as their pixels follow the timing), but never a ":"
+    assert "http://" not in page and "https://" not in page
     assert "ATE RMSE" in page  # a simulator bag: the scores against its ground truth are on the page
 
 
