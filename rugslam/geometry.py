@@ -46,6 +46,13 @@ def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     return np.asarray(points, dtype=np.float64)[:, :3] @ T[:3, :3].T + T[:3, 3]
 
 
+def within_range(points: np.ndarray, range_m: float) -> np.ndarray:
+    """The points (N, 3) m within ``range_m`` (m; inf: all) of their frame's origin."""
+    if not np.isfinite(range_m):
+        return points
+    return points[np.einsum("ij,ij->i", points, points) <= range_m * range_m]
+
+
 def transform_boxes(boxes: np.ndarray, T: np.ndarray) -> np.ndarray:
     """Upright boxes (N, 7) moved by a 4x4 pose: centres transformed, the pose's yaw added
     (exact when T keeps z up; detectors report boxes upright either way)."""

@@ -9,7 +9,7 @@ process, with MapperThread's interface (``submit``, ``collect``, ``wait``, ``dra
 forwarded. Every sweep goes through the same object in the same order, so the outputs are the
 inline mapper's, bit for bit; the labels arrive a sweep or two later. It is opt-in
 (``mapping.process``): on this project's 2-core machine the thread is 3-5 % faster, idle or
-beside another job (the README's "Two processes" paragraph), because the numpy work the mapper
+beside another job (the README's "The detection process" paragraph), because the numpy work the mapper
 is made of releases the GIL anyway and a sweep's arguments cost a few ms to send.
 
 A sweep's arguments are made in the main process and sent whole (some 5 MB: points, times,
@@ -21,6 +21,7 @@ the main process.
 
 from __future__ import annotations
 
+import pickle
 import queue
 import threading
 from multiprocessing.connection import Connection
@@ -190,8 +191,6 @@ def _work(requests: queue.SimpleQueue, mapper: StaticMapper, replies: queue.Simp
 
 def _picklable(exc: Exception) -> Exception:
     """``exc`` if it survives pickling (its type and message reach the main process), else its text."""
-    import pickle
-
     try:
         pickle.loads(pickle.dumps(exc))
         return exc

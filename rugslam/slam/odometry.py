@@ -39,7 +39,13 @@ import numpy as np
 
 from rugslam.errors import RugslamError
 from rugslam.factors import imu as imu_factors
-from rugslam.geometry import interpolate_pose, one_per_voxel, points_in_any_box, transform_boxes
+from rugslam.geometry import (
+    interpolate_pose,
+    one_per_voxel,
+    points_in_any_box,
+    transform_boxes,
+    within_range,
+)
 from rugslam.slam.deskew import DeskewError, SweepMotion, column_times, imu_motion, looks_spinning
 from rugslam.slam.graph import LOOSE_TIE_INFORMATION, LioGraph, NavState
 from rugslam.slam.imu_bridge import ImuBridge
@@ -110,19 +116,11 @@ class SweepPrediction:
     motion: SweepMotion
     source: np.ndarray  # (S, 3) m, the registered points, deskewed
     timing_ms: dict[str, float] = field(default_factory=dict)
-    _points: np.ndarray | None = field(default=None, repr=False)
-
-    def points(self) -> np.ndarray:
-        """(V, 3) the valid points, deskewed when the odometry deskews, in the lidar frame at
-        the sweep start (full resolution; computed on first use, then kept, and handed on to
-        the sweep's :class:`SweepEstimate`)."""
-        if self._points is None:
-            self._points = deskewed(*self.deskew_inputs())
-        return self._points
 
     def deskew_inputs(self) -> tuple[np.ndarray, np.ndarray, SweepMotion | None]:
-        """What :func:`deskewed` makes :meth:`points` of (another process may, meanwhile): the
-        valid points (V, 3) m, their times (V,) s, the motion (None: not deskewed)."""
+        """What :func:`deskewed` makes the sweep's full-resolution points of (another process
+        may, meanwhile: :meth:`SweepEstimate.use_points` takes them): the valid points (V, 3) m,
+        their times (V,) s, the motion (None: not deskewed)."""
         return self.prepared.xyz, self.prepared.times_s, self.motion if self.deskewed else None
 
 
@@ -344,7 +342,6 @@ class Odometry:
             p.sweep, p.prepared.valid, p.prepared.times_s, p.motion, p.deskewed, T, p.T_imu, p.v_pred,
             reg, outcome, keyframe, solve, len(p.source), cloud,
             {"deskew": p.timing_ms["deskew"], "registration": t2 - t1, "graph": t3 - t2, "map": 0.0},
-            p._points,
         )  # fmt: skip
 
     def commit(self, estimate: SweepEstimate) -> SweepResult:
@@ -587,8 +584,7 @@ class Odometry:
     def _map_cloud(self, kf: Keyframe) -> np.ndarray:
         """A keyframe's registration points within ``map_radius_m`` of it (lidar frame): the
         local map holds what lies within that radius, as LIO-SAM's surrounding keyframes do."""
-        points = kf.points
-        return points[np.einsum("ij,ij->i", points, points) <= self.slam.map_radius_m**2]
+        return within_range(kf.points, self.slam.map_radius_m)
 
     def _rebuild_local_map(self) -> None:
         """The local map again from the keyframes' current poses, after the graph moved them

@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rugslam.geometry import rotation_angle, transform_points
+from rugslam.geometry import rotation_angle, transform_points, within_range
 from rugslam.slam.registration import Registration, RegistrationError, Target, register
 
 if TYPE_CHECKING:
@@ -142,13 +142,6 @@ def aligned_fraction(points: np.ndarray, T: np.ndarray, target: Target, distance
     off_plane = np.abs(np.einsum("mi,mi->m", moved - centre, normal))
     near = found & (sq[:, 0] <= (4.0 * distance_m) ** 2)
     return float(np.mean(near & (off_plane <= distance_m)))
-
-
-def within_range(points: np.ndarray, range_m: float) -> np.ndarray:
-    """The points (N, 3) m of the sensor's frame within ``range_m`` of its origin."""
-    if not math.isfinite(range_m):
-        return points
-    return points[np.einsum("ij,ij->i", points, points) <= range_m * range_m]
 
 
 def least_spread_directions(S: np.ndarray) -> np.ndarray:
