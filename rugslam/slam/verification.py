@@ -10,7 +10,7 @@ every point an inlier. Each registration is judged instead by:
   surface (point-to-plane, so a sparse lidar's points between the map's rings count) after
   registration. A wrong minimum leaves much of the sweep in the air: right ones score
   0.97-1.0 on the real lidar-only set, 0.88-0.95 on a simulated 16-beam lidar, and in the
-  simulated forest 0.70-0.90 of all the points but 0.90-1.0 of those within reach (sim05;
+  simulated forest 0.54-0.91 of all the points but 0.82-1.0 of those within reach (sim05;
   leaves are noisy), while the ground stays on its plane under a wrong yaw. So the bar is
   relative: ``aligned_drop`` times the median of the last passing sweeps, and at least
   ``min_aligned_fraction``;
