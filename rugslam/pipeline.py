@@ -156,6 +156,15 @@ class FrameResult:
         return self.odometry.timing_ms
 
 
+@dataclass
+class _Registered:
+    """A sweep between the odometry's commit and the object stages (:meth:`Pipeline.stream`)."""
+
+    frame: Frame
+    result: FrameResult
+    token: int  # its name for the detection worker
+
+
 class Pipeline:
     """The stages of a run over one shared factor graph.
 
@@ -218,6 +227,7 @@ class Pipeline:
         self.sweeps: list[SweepResult] = []
         self.tracks: list[TrackReport] = []  # per sweep, the confirmed tracks (when objects run)
         self.futures: list[Futures] = []  # per sweep with tracks, their predicted positions
+        self._submitted = 0  # sweeps handed to the odometry (the detection's tokens)
 
     @staticmethod
     def from_bag(
@@ -257,10 +267,52 @@ class Pipeline:
 
     def step(self, frame: Frame) -> FrameResult:
         """One sweep through every stage."""
+        return self._objects_and_map(self._odometry_step(frame))
+
+    def stream(self, frames: Iterable[Frame]) -> Iterator[FrameResult]:
+        """Each frame's result, in order, the same as :meth:`step` gives, bit for bit.
+
+        Where the lidar detector clusters in a process of its own (``detection.process``), a
+        sweep's object stages and map run after the next sweep has registered: the process
+        clusters each sweep during the next one's registration, so the main process does not
+        wait for it (it waited some 20 ms a sweep for the clusters otherwise). ``rugslam map``
+        runs this. The odometry reads nothing from the object stages, except the movers' boxes
+        of ``slam.exclude_movers``, which need the previous sweep's tracks first: with it on,
+        each sweep runs through every stage before the next.
+        """
+        if not self._lag:
+            for frame in frames:
+                yield self.step(frame)
+            return
+        held: _Registered | None = None  # registered, its object stages not run yet
+        source = iter(frames)
+        while True:
+            try:
+                frame = next(source, None)
+                registered = None if frame is None else self._odometry_step(frame)
+            except BaseException:  # reading or registering failed: the sweep before still comes out
+                if held is not None:
+                    yield self._objects_and_map(held)
+                raise
+            if held is not None:
+                yield self._objects_and_map(held)
+            if registered is None:
+                return
+            held = registered
+
+    @property
+    def _lag(self) -> bool:
+        """Whether :meth:`stream` runs a sweep's object stages after the next one's registration."""
+        return self.clusters is not None and self.clusters.in_process and not self.cfg.slam.exclude_movers
+
+    def _odometry_step(self, frame: Frame) -> _Registered:
+        """A sweep's pose: predicted, handed to the detection (which clusters it meanwhile),
+        registered, solved, committed."""
         movers = self._movers(frame.sweep.stamp_ns)  # tracked movers' boxes, predicted to now
         predicted = self.odometry.predict(frame, movers)  # the pose predicted, the sweep's motion
+        self._submitted += 1
         if self.clusters is not None:  # deskewed at full resolution and clustered while it registers
-            self.clusters.submit(*predicted.deskew_inputs())
+            self.clusters.submit(*predicted.deskew_inputs(), token=self._submitted)
         estimate = self.odometry.register(predicted)  # register, keyframe?
         # object stages add their landmark factors to self.graph here, before the solve
         if estimate.solve:
@@ -268,13 +320,19 @@ class Pipeline:
             self.graph.update()
             estimate.timing_ms["graph"] += 1e3 * (time.perf_counter() - t0)
         sweep = self.odometry.commit(estimate)  # optimised pose, loop closure, local map
-        result = FrameResult(sweep, estimate)
+        return _Registered(frame, FrameResult(sweep, estimate), self._submitted)
+
+    def _objects_and_map(self, registered: _Registered) -> FrameResult:
+        """A registered sweep's objects (detected, tracked, predicted) and its points through
+        the static mapper."""
+        frame, result = registered.frame, registered.result
+        sweep = result.odometry
         if self.detector is not None:
             t0 = time.perf_counter()
             # one detection pass down to the lower of the two scores: the tracker and the map
             # each take their own share (_hand_over)
             low = self._lowest_score()
-            points, clusters = self.clusters.collect()  # lidar frame
+            points, clusters = self.clusters.collect(registered.token)  # lidar frame
             result.estimate.use_points(points)
             if self.context is not None:  # the previous sweep's tracks exempt stopped movers
                 self.context.update_tracks(self.tracks[-1] if self.tracks else None)
@@ -728,11 +786,15 @@ def _loop(
     from tqdm import tqdm
 
     bar = tqdm(total=max_frames, unit="sweep", desc="map", disable=not progress)
+
+    def wanted() -> Iterator[Frame]:
+        for count, frame in enumerate(frames):
+            if stop.requested or (max_frames is not None and count >= max_frames):
+                return
+            yield frame
+
     try:
-        for frame in frames:
-            if stop.requested or (max_frames is not None and len(pipeline.sweeps) >= max_frames):
-                break
-            result = pipeline.step(frame)
+        for result in pipeline.stream(wanted()):
             writer.add(result)
             if on_step is not None:
                 on_step(result)

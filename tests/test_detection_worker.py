@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from contextlib import closing
+
 import numpy as np
 import pytest
 from sim_helpers import tiny_scenario
@@ -73,3 +75,95 @@ def test_rugslam_map_gives_the_same_outputs_with_and_without_the_process(recordi
     header = (outputs["process"] / "timing.csv").read_text().splitlines()[0].split(",")
     rows = np.loadtxt(outputs["process"] / "timing.csv", delimiter=",", skiprows=1, ndmin=2)
     assert rows[:, header.index("clustering_cpu_ms")].sum() > 0  # the process's own time, reported
+
+
+def _inputs(recording, count: int):
+    T = np.eye(4)
+    T[:3, 3] = [0.1, 0.02, 0.0]
+    motion = SweepMotion.constant_velocity(T, 0.1)
+    sweeps = list(iter_labelled_sweeps(recording))[:count]
+    return [(s.xyz, np.linspace(0.0, 0.1, len(s.xyz)), motion) for s in sweeps]
+
+
+@pytest.mark.parametrize("process", [True, False])
+def test_two_sweeps_in_flight_come_back_in_order_and_an_uncollected_one_is_dropped(recording, process):
+    """rugslam map submits a sweep before collecting the previous one; a sweep whose step
+    failed after submitting is never collected, and the next collect skips it."""
+    detector = LidarDetector(DetectionConfig())
+    inputs = _inputs(recording, 4)
+    with single_threaded_blas():
+        expected = [detector.detect_clusters(deskewed(*sweep)) for sweep in inputs]
+    worker = ClusterWorker(detector, process=process)
+    # inline, collect clusters here: with one BLAS thread, as the process and rugslam map do
+    with single_threaded_blas(), closing(worker):
+        worker.submit(*inputs[0], token=1)
+        worker.submit(*inputs[1], token=2)
+        got = [worker.collect(1)[1], worker.collect(2)[1]]
+        worker.submit(*inputs[2], token=3)  # its step fails: never collected
+        worker.submit(*inputs[3], token=4)
+        got.append(worker.collect(4)[1])
+        with pytest.raises(DetectionProcessError, match="no sweep was submitted"):
+            worker.collect(5)
+    for there, here in zip(got, [expected[0], expected[1], expected[3]], strict=True):
+        for name in ("boxes", "probs", "counts", "labels"):
+            np.testing.assert_array_equal(getattr(there, name), getattr(here, name))
+
+
+def test_stream_gives_what_step_gives(recording):
+    """Pipeline.stream (a sweep's object stages after the next one registers) against step."""
+    from rugslam.config import Config
+    from rugslam.io.bag_reader import open_bag
+    from rugslam.pipeline import Pipeline
+
+    runs = {}
+    for name in ("step", "stream"):
+        with open_bag(recording / "bag") as bag:
+            pipeline = Pipeline.from_bag(bag, Config())
+            assert pipeline.clusters.in_process
+            frames = pipeline.frames(bag)
+            if name == "step":
+                runs[name] = [pipeline.step(frame) for frame in frames]
+            else:
+                runs[name] = list(pipeline.stream(frames))
+            runs[name].append(pipeline.finish())
+            pipeline.close()
+    *steps, step_tail = runs["step"]
+    *streamed, stream_tail = runs["stream"]
+    assert len(steps) == len(streamed) >= 8
+    assert sum(len(r.tracks.ids) for r in steps) > 0  # something was tracked
+    for a, b in zip(steps, streamed, strict=True):
+        assert a.index == b.index
+        np.testing.assert_array_equal(a.T_map_lidar, b.T_map_lidar)
+        np.testing.assert_array_equal(a.detections.boxes, b.detections.boxes)
+        np.testing.assert_array_equal(a.tracks.ids, b.tracks.ids)
+        np.testing.assert_array_equal(a.tracks.boxes, b.tracks.boxes)
+        assert [i for i, _ in a.labels] == [i for i, _ in b.labels]
+        for (_, la), (_, lb) in zip(a.labels, b.labels, strict=True):
+            np.testing.assert_array_equal(la, lb)
+    assert [i for i, _ in step_tail] == [i for i, _ in stream_tail]
+
+
+def test_stream_still_gives_the_sweep_before_a_failed_one(recording):
+    """A sweep whose registration raises ends the stream, but the sweep before it (registered,
+    its object stages not yet run) still comes out first."""
+    from rugslam.config import Config
+    from rugslam.io.bag_reader import open_bag
+    from rugslam.pipeline import Pipeline
+
+    with open_bag(recording / "bag") as bag:
+        pipeline = Pipeline.from_bag(bag, Config())
+        register, calls = pipeline.odometry.register, []
+
+        def fails_at_5(predicted):
+            calls.append(1)
+            if len(calls) == 6:
+                raise RuntimeError("registration broke")
+            return register(predicted)
+
+        pipeline.odometry.register = fails_at_5
+        got = []
+        with pytest.raises(RuntimeError, match="registration broke"):
+            for result in pipeline.stream(pipeline.frames(bag)):
+                got.append(result.index)
+        pipeline.close()
+    assert got == [0, 1, 2, 3, 4]

@@ -10,6 +10,12 @@ predicted the sweep's motion (:meth:`rugslam.slam.odometry.Odometry.predict`), r
 sweep meanwhile, and collects the clusters after the solve: the same clusters, bit for bit, as
 :meth:`LidarDetector.detect_clusters` in the main process gives (``detection.process: false``).
 
+Two sweeps may be in flight: ``rugslam map`` submits the next sweep before it collects the
+previous one's clusters (:meth:`rugslam.pipeline.Pipeline.stream`), so the process clusters a
+sweep during the next one's registration and the main process never waits. The process reads
+what it is sent in a thread of its own, so a sweep sent while the process is still handing back
+the previous one's clusters does not block either side (each would wait for the other to read).
+
 The process is forked when the worker is built (the pipeline builds it before its own threads
 start, so no lock of theirs is copied held), so it holds the pipeline's own detector
 (:class:`rugslam.forked.ForkedWorker`: it ignores Ctrl-C, ends with the main process).
@@ -17,7 +23,10 @@ start, so no lock of theirs is copied held), so it holds the pipeline's own dete
 
 from __future__ import annotations
 
+import queue
+import threading
 import time
+from collections import deque
 from multiprocessing.connection import Connection
 
 import numpy as np
@@ -29,21 +38,26 @@ from rugslam.slam.deskew import SweepMotion
 from rugslam.slam.odometry import deskewed
 from rugslam.threads import single_threaded_blas
 
+#: Sweeps submitted and not yet collected, at most: the one being registered and the one before.
+MAX_IN_FLIGHT = 2
+
 
 class DetectionProcessError(RugslamError):
     """The detection process failed or is gone."""
 
 
 class ClusterWorker:
-    """``submit(points)`` one sweep, then ``collect()`` its clusters; one sweep at a time.
+    """``submit(points, token)`` a sweep, then ``collect(token)`` its clusters, in the order
+    submitted; at most :data:`MAX_IN_FLIGHT` sweeps at a time.
 
     ``process=False`` clusters in the calling process at ``collect`` (the same interface).
     """
 
     def __init__(self, detector: LidarDetector, process: bool = True) -> None:
         self._detector = None if process else detector
-        self._pending: tuple | None = None  # inline: the submitted sweep
-        self._busy = False
+        # (token, inputs) of the sweeps submitted and not collected, oldest first; the inputs are
+        # kept only inline (the process holds its own copy)
+        self._pending: deque[tuple[int, tuple | None]] = deque()
         #: CPU ms the last collected sweep took where it was clustered
         self.cpu_ms = 0.0
         # forked: the process holds this very detector (its config, its weights), nothing pickled
@@ -52,67 +66,113 @@ class ClusterWorker:
         )
         self._conn = self._worker.conn if process else None
 
-    def submit(self, xyz: np.ndarray, times_s: np.ndarray, motion: SweepMotion | None) -> None:
+    @property
+    def in_process(self) -> bool:
+        """Whether the sweeps are clustered in a process of their own."""
+        return self._conn is not None
+
+    def submit(
+        self, xyz: np.ndarray, times_s: np.ndarray, motion: SweepMotion | None, token: int = 0
+    ) -> None:
         """Start on a sweep: its valid points (N, 3) m in the lidar frame, their times (N,) s and
         the motion that deskews them (None: they are not deskewed), as
-        :meth:`rugslam.slam.odometry.SweepPrediction.deskew_inputs` gives them."""
-        if self._busy:  # a step that failed after submitting: its sweep is dropped
-            self.collect()
-        self._busy = True
+        :meth:`rugslam.slam.odometry.SweepPrediction.deskew_inputs` gives them; ``token`` names
+        it for :meth:`collect`."""
+        if len(self._pending) >= MAX_IN_FLIGHT:  # a step that failed after submitting: dropped
+            self._take(*self._pending.popleft())
         if self._conn is None:
-            self._pending = (xyz, times_s, motion)
+            self._pending.append((token, (xyz, times_s, motion)))
             return
         try:
             self._conn.send((np.ascontiguousarray(xyz, np.float64), times_s, motion))
         except (BrokenPipeError, OSError) as exc:
             raise DetectionProcessError(f"the detection process is gone ({exc})") from None
+        self._pending.append((token, None))
 
-    def collect(self) -> tuple[np.ndarray, SweepClusters]:
-        """The submitted sweep's deskewed points (N, 3) m and their clusters (waits for them)."""
-        if not self._busy:
-            raise DetectionProcessError("no sweep was submitted")
-        self._busy = False
+    def collect(self, token: int | None = None) -> tuple[np.ndarray, SweepClusters]:
+        """The deskewed points (N, 3) m and clusters of the sweep submitted as ``token`` (the
+        oldest where None; waits for them). Sweeps submitted before it and never collected (their
+        steps failed) are dropped."""
+        while self._pending:
+            name, inputs = self._pending.popleft()
+            if token is None or name == token:
+                return self._take(name, inputs, keep=True)
+            self._take(name, inputs)
+        raise DetectionProcessError("no sweep was submitted")
+
+    def _take(
+        self, token: int, inputs: tuple | None, keep: bool = False
+    ) -> tuple[np.ndarray, SweepClusters] | None:
+        """One submitted sweep's result (None, and nothing computed inline, where not ``keep``)."""
         if self._conn is None:
+            if not keep:
+                return None
             t0 = time.thread_time()
-            found = _deskew_and_cluster(self._detector, *self._pending)
-            self.cpu_ms, self._pending = 1e3 * (time.thread_time() - t0), None
+            found = _deskew_and_cluster(self._detector, *inputs)
+            self.cpu_ms = 1e3 * (time.thread_time() - t0)
             return found
         try:
-            status, payload, self.cpu_ms = self._conn.recv()
+            status, payload, cpu_ms = self._conn.recv()
         except (EOFError, OSError):
             raise DetectionProcessError(
                 f"the detection process stopped ({self._worker.exit_text()})"
             ) from None
+        if not keep:
+            return None
         if status != "ok":
             raise DetectionProcessError(f"detection failed: {payload}")
+        self.cpu_ms = cpu_ms
         return payload
 
     def close(self) -> None:
         """End the process (idempotent); the inline worker has nothing to end."""
+        self._pending.clear()
         if self._worker is not None:
             self._worker.close()
 
 
 def _serve(conn: Connection, detector: LidarDetector) -> None:
     """The process (:class:`rugslam.forked.ForkedWorker`): cluster each sweep received until None
-    or the main process's end."""
+    or the main process's end. Threads read and write the pipe, so neither side waits on the
+    other's reading: the main process sends the next sweep while this one's reply is still
+    unread, and the next sweep is clustered meanwhile."""
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    outbox: queue.SimpleQueue = queue.SimpleQueue()
+    threading.Thread(target=_receive, args=(conn, inbox), daemon=True, name="rugslam-detect-in").start()
+    sender = threading.Thread(target=_send, args=(conn, outbox), daemon=True, name="rugslam-detect-out")
+    sender.start()
     with single_threaded_blas():
-        while True:
-            try:
-                sweep = conn.recv()
-            except (EOFError, OSError):
-                return
-            if sweep is None:
-                return
+        while (sweep := inbox.get()) is not None:
             t0 = time.thread_time()
             try:
                 reply = ("ok", _deskew_and_cluster(detector, *sweep), 1e3 * (time.thread_time() - t0))
             except Exception as exc:  # handed to the main process, which says what failed
                 reply = ("error", f"{type(exc).__name__}: {exc}", 0.0)
-            try:
-                conn.send(reply)
-            except (BrokenPipeError, OSError):  # the main process is gone: nothing to say it to
-                return
+            outbox.put(reply)
+    outbox.put(None)
+    sender.join()
+
+
+def _send(conn: Connection, outbox: queue.SimpleQueue) -> None:
+    """Every reply in ``outbox`` to the main process, until None or the main process is gone."""
+    while (reply := outbox.get()) is not None:
+        try:
+            conn.send(reply)
+        except (BrokenPipeError, OSError):  # the main process is gone: nothing to say it to
+            return
+
+
+def _receive(conn: Connection, inbox: queue.SimpleQueue) -> None:
+    """Every sweep the main process sends, into ``inbox``; None at the end (None sent, or the
+    pipe closed)."""
+    while True:
+        try:
+            sweep = conn.recv()
+        except (EOFError, OSError):
+            sweep = None
+        inbox.put(sweep)
+        if sweep is None:
+            return
 
 
 def _deskew_and_cluster(
