@@ -64,13 +64,18 @@ class Grid:
         return Grid(cell_m, int(np.ceil(2 * range_m / cell_m)))
 
     def locate(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Per point (N, 2) m: flat cell (N,), on the grid (N,) bool, offset from the cell centre (N, 2) m."""
-        q = np.floor(xy * (1.0 / self.cell_m))
-        offset = xy - (q + 0.5) * self.cell_m
+        """Per point (N, 2) m: flat cell (N,), on the grid (N,) bool, offset from the cell centre (N, 2) m.
+
+        Computed one axis at a time on contiguous copies, and the offset is the transpose of a
+        (2, N) array, so ``offset[:, 0]`` and ``offset[:, 1]`` are contiguous: numpy's strided
+        loops over (N, 2) columns took about twice as long, for the same numbers."""
+        axes = np.array(np.asarray(xy, np.float64).T, order="C")  # (2, N)
+        q = np.floor(axes * (1.0 / self.cell_m))
+        offset = axes - (q + 0.5) * self.cell_m
         ij = q.astype(np.int64) + self.n // 2
         # one unsigned comparison per axis tests 0 <= i < n
-        inside = (ij[:, 0].astype(np.uint64) < self.n) & (ij[:, 1].astype(np.uint64) < self.n)
-        return np.where(inside, ij[:, 0] * self.n + ij[:, 1], 0), inside, offset
+        inside = (ij[0].astype(np.uint64) < self.n) & (ij[1].astype(np.uint64) < self.n)
+        return np.where(inside, ij[0] * self.n + ij[1], 0), inside, offset.T
 
 
 def lower_envelope(
@@ -245,9 +250,9 @@ def ground_from_surface(
         below = fine_lowest(z, cell, offset, grid.cell_m, n_cells)
         seed &= z - below <= gh + max_slope * fine_m * np.sqrt(2.0)
     seed = np.flatnonzero(seed)
-    coef, has = _cell_planes(cell[seed], offset[seed], z[seed], n_cells)
-    c = coef[cell]
-    plane = c[:, 0] + c[:, 1] * offset[:, 0] + c[:, 2] * offset[:, 1]
+    coef, has = _cell_planes(cell[seed], _rows(offset, seed), z[seed], n_cells)
+    a, b, c = (row[cell] for row in np.array(coef.T, order="C"))  # each point's plane, by coefficient
+    plane = a + b * offset[:, 0] + c * offset[:, 1]
     # a plane is only trusted near the envelope (a cell of bush tops and ground fits too high)
     use_plane = has[cell] & (np.abs(plane - base) <= rise)
     height = z - np.where(use_plane, np.maximum(plane, base - gh), base)
@@ -289,6 +294,12 @@ def _fill_standing_cells(
     return out
 
 
+def _rows(offset: np.ndarray, index: np.ndarray | slice) -> np.ndarray:
+    """``offset[index]`` for (N, 2) offsets, gathered per axis so that each column of the result
+    stays contiguous (see :meth:`Grid.locate`)."""
+    return offset.T[:, index].T
+
+
 def lowest_points(z: np.ndarray, cell: np.ndarray, n_cells: int) -> np.ndarray:
     """(n_cells,) lowest z per cell, +inf where a cell has no point."""
     zmin = np.full(n_cells, np.inf)
@@ -308,7 +319,7 @@ def _on_grid(
     idx = slice(None) if inside.all() else np.flatnonzero(inside)
     ground = np.zeros(len(xyz), bool)
     height = np.full(len(xyz), np.inf)
-    ground[idx], height[idx] = surface(idx, xyz[idx, 2], cell[idx], offset[idx])
+    ground[idx], height[idx] = surface(idx, xyz[idx, 2], cell[idx], _rows(offset, idx))
     return GroundResult(ground, height)
 
 
