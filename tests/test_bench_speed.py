@@ -22,3 +22,25 @@ def test_variants_and_one_timed_run(tmp_path_factory, tmp_path, capsys):
     rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith(f"| {recording.name} |")]
     assert [r.split(" | ")[1] for r in rows] == ["this", "inline"]
     assert all(float(r.split(" | ")[3]) > 0 and float(r.split(" | ")[4]) > 0 for r in rows)
+
+
+def test_a_variant_runs_its_own_checkout(tmp_path, monkeypatch):
+    """The variant's checkout is what runs, also when the bench is started inside another one
+    (``python -m`` would put the working directory ahead of PYTHONPATH)."""
+    sys.path.insert(0, str(REPO / "tools"))
+    from bench_speed import run_once
+
+    checkout = tmp_path / "checkout"
+    (checkout / "rugslam").mkdir(parents=True)
+    (checkout / "rugslam" / "__init__.py").write_text("")
+    # a stand-in `rugslam map` that writes a summary saying who it is
+    (checkout / "rugslam" / "cli.py").write_text(
+        "import json, pathlib, sys\n"
+        "out = pathlib.Path(sys.argv[sys.argv.index('-o') + 1]); out.mkdir(parents=True, exist_ok=True)\n"
+        "(out / 'summary.json').write_text(json.dumps({'sweeps': 7, 'wall_s': 2.0}))\n"
+    )
+    recording = tmp_path / "rec"
+    (recording / "bag").mkdir(parents=True)
+    monkeypatch.chdir(REPO)  # started in this repository, whose rugslam is the real one
+    rate, _, sweeps = run_once(recording, checkout, None, True, tmp_path / "out")
+    assert (rate, sweeps) == (3.5, 7)

@@ -40,7 +40,9 @@ def run_once(
 ) -> tuple[float, float, int]:
     """(sweeps/s of the loop, CPU s of the process tree, sweeps) of one `rugslam map` run."""
     bag = recording / "bag" if (recording / "bag").exists() else recording
-    argv = [sys.executable, "-m", "rugslam.cli", "map", str(bag), "-o", str(out), "-q", "--no-report"]
+    # -P: `python -m` would put the working directory first on sys.path, ahead of PYTHONPATH, so
+    # a run started in a checkout would import that checkout's rugslam for every variant
+    argv = [sys.executable, "-P", "-m", "rugslam.cli", "map", str(bag), "-o", str(out), "-q", "--no-report"]
     if config is not None:
         argv += ["--config", str(config)]
     if not objects:
