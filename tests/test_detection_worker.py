@@ -85,10 +85,18 @@ def _inputs(recording, count: int):
     return [(s.xyz, np.linspace(0.0, 0.1, len(s.xyz)), motion) for s in sweeps]
 
 
-@pytest.mark.parametrize("process", [True, False])
-def test_two_sweeps_in_flight_come_back_in_order_and_an_uncollected_one_is_dropped(recording, process):
+@pytest.mark.parametrize("how", ["shared memory", "pipe", "inline"])
+def test_two_sweeps_in_flight_come_back_in_order_and_an_uncollected_one_is_dropped(
+    recording, how, monkeypatch
+):
     """rugslam map submits a sweep before collecting the previous one; a sweep whose step
-    failed after submitting is never collected, and the next collect skips it."""
+    failed after submitting is never collected, and the next collect skips it. The points
+    travel through shared memory, or through the pipe where a sweep is larger than a slot."""
+    import rugslam.objects.detection.worker as worker_module
+
+    if how == "pipe":
+        monkeypatch.setattr(worker_module, "SLOT_POINTS", 1000)
+    process = how != "inline"
     detector = LidarDetector(DetectionConfig())
     inputs = _inputs(recording, 4)
     with single_threaded_blas():
@@ -98,13 +106,16 @@ def test_two_sweeps_in_flight_come_back_in_order_and_an_uncollected_one_is_dropp
     with single_threaded_blas(), closing(worker):
         worker.submit(*inputs[0], token=1)
         worker.submit(*inputs[1], token=2)
-        got = [worker.collect(1)[1], worker.collect(2)[1]]
+        got = [worker.collect(1), worker.collect(2)]
         worker.submit(*inputs[2], token=3)  # its step fails: never collected
         worker.submit(*inputs[3], token=4)
-        got.append(worker.collect(4)[1])
+        got.append(worker.collect(4))
         with pytest.raises(DetectionProcessError, match="no sweep was submitted"):
             worker.collect(5)
-    for there, here in zip(got, [expected[0], expected[1], expected[3]], strict=True):
+    assert all(len(sweep[0]) > 1000 for sweep in inputs)
+    for (points, there), here, sweep in zip(got, [expected[0], expected[1], expected[3]],
+                                            [inputs[0], inputs[1], inputs[3]], strict=True):  # fmt: skip
+        np.testing.assert_array_equal(points, deskewed(*sweep))
         for name in ("boxes", "probs", "counts", "labels"):
             np.testing.assert_array_equal(getattr(there, name), getattr(here, name))
 

@@ -142,7 +142,7 @@ def record(
     import psutil
 
     # no report.html: scoring a long run against its ground truth is not the run's cost
-    argv = [sys.executable, "-m", "rugslam.cli", "map", str(bag), "-o", str(out), "-q", "--no-report"]
+    argv = [sys.executable, "-P", "-m", "rugslam.cli", "map", str(bag), "-o", str(out), "-q", "--no-report"]
     if max_frames is not None:
         argv += ["--max-frames", str(max_frames)]
     if config is not None:

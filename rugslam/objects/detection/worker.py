@@ -10,6 +10,12 @@ predicted the sweep's motion (:meth:`rugslam.slam.odometry.Odometry.predict`), r
 sweep meanwhile, and collects the clusters after the solve: the same clusters, bit for bit, as
 :meth:`LidarDetector.detect_clusters` in the main process gives (``detection.process: false``).
 
+The points travel through shared memory mapped before the fork (:class:`SharedSlots`, one slot
+per sweep in flight): the pipe carries only the motion, the clusters and which slot holds what.
+Pickled through the pipe, a sweep's 4 MB of points and times and the 3 MB of deskewed points
+that come back cost the main process some 12 ms a sweep. A sweep too large for a slot goes
+through the pipe.
+
 Two sweeps may be in flight: ``rugslam map`` submits the next sweep before it collects the
 previous one's clusters (:meth:`rugslam.pipeline.Pipeline.stream`), so the process clusters a
 sweep during the next one's registration and the main process never waits. The process reads
@@ -23,6 +29,7 @@ start, so no lock of theirs is copied held), so it holds the pipeline's own dete
 
 from __future__ import annotations
 
+import mmap
 import queue
 import threading
 import time
@@ -40,10 +47,29 @@ from rugslam.threads import single_threaded_blas
 
 #: Sweeps submitted and not yet collected, at most: the one being registered and the one before.
 MAX_IN_FLIGHT = 2
+#: Points a sweep may have to travel through shared memory (an Ouster OS1-128 at 2048 columns
+#: has 262k); a larger sweep goes through the pipe. The slots take 56 B of address space per
+#: point each (memory only where written).
+SLOT_POINTS = 400_000
 
 
 class DetectionProcessError(RugslamError):
     """The detection process failed or is gone."""
+
+
+class SharedSlots:
+    """Anonymous shared memory, mapped before the fork so both processes see it: per slot a
+    sweep's input points (capacity, 3) m and times (capacity,) s, and its deskewed points
+    (capacity, 3) m, all float64."""
+
+    def __init__(self, slots: int, capacity: int) -> None:
+        self.capacity = capacity
+        self._map = mmap.mmap(-1, slots * capacity * 7 * 8)  # MAP_SHARED | MAP_ANONYMOUS
+        flat = np.frombuffer(self._map, np.float64)
+        n = slots * capacity
+        self.xyz = flat[: 3 * n].reshape(slots, capacity, 3)
+        self.times = flat[3 * n : 4 * n].reshape(slots, capacity)
+        self.out = flat[4 * n :].reshape(slots, capacity, 3)
 
 
 class ClusterWorker:
@@ -60,9 +86,12 @@ class ClusterWorker:
         self._pending: deque[tuple[int, tuple | None]] = deque()
         #: CPU ms the last collected sweep took where it was clustered
         self.cpu_ms = 0.0
+        self._slots = SharedSlots(MAX_IN_FLIGHT, SLOT_POINTS) if process else None
         # forked: the process holds this very detector (its config, its weights), nothing pickled
         self._worker = (
-            ForkedWorker(self, _serve, (detector,), "rugslam-detect", join_s=5.0) if process else None
+            ForkedWorker(self, _serve, (detector, self._slots), "rugslam-detect", join_s=5.0)
+            if process
+            else None
         )
         self._conn = self._worker.conn if process else None
 
@@ -83,11 +112,24 @@ class ClusterWorker:
         if self._conn is None:
             self._pending.append((token, (xyz, times_s, motion)))
             return
+        slot = self._free_slot()  # at most MAX_IN_FLIGHT - 1 are in flight here
+        n = len(xyz)
+        if n <= self._slots.capacity:
+            self._slots.xyz[slot, :n] = xyz
+            self._slots.times[slot, :n] = times_s
+            message = (slot, n, None, None, motion)
+        else:
+            message = (slot, n, np.ascontiguousarray(xyz, np.float64), times_s, motion)
         try:
-            self._conn.send((np.ascontiguousarray(xyz, np.float64), times_s, motion))
+            self._conn.send(message)
         except (BrokenPipeError, OSError) as exc:
             raise DetectionProcessError(f"the detection process is gone ({exc})") from None
-        self._pending.append((token, None))
+        self._pending.append((token, (slot, n)))
+
+    def _free_slot(self) -> int:
+        """A slot no sweep in flight holds (the process is done with a sweep once it replied)."""
+        used = {inputs[0] for _, inputs in self._pending}
+        return next(k for k in range(MAX_IN_FLIGHT) if k not in used)
 
     def collect(self, token: int | None = None) -> tuple[np.ndarray, SweepClusters]:
         """The deskewed points (N, 3) m and clusters of the sweep submitted as ``token`` (the
@@ -122,7 +164,11 @@ class ClusterWorker:
         if status != "ok":
             raise DetectionProcessError(f"detection failed: {payload}")
         self.cpu_ms = cpu_ms
-        return payload
+        points, clusters = payload
+        if points is None:  # in the slot: copied out, the slot is reused two sweeps later
+            slot, n = inputs
+            points = self._slots.out[slot, :n].copy()
+        return points, clusters
 
     def close(self) -> None:
         """End the process (idempotent); the inline worker has nothing to end."""
@@ -131,7 +177,7 @@ class ClusterWorker:
             self._worker.close()
 
 
-def _serve(conn: Connection, detector: LidarDetector) -> None:
+def _serve(conn: Connection, detector: LidarDetector, slots: SharedSlots) -> None:
     """The process (:class:`rugslam.forked.ForkedWorker`): cluster each sweep received until None
     or the main process's end. Threads read and write the pipe, so neither side waits on the
     other's reading: the main process sends the next sweep while this one's reply is still
@@ -145,7 +191,7 @@ def _serve(conn: Connection, detector: LidarDetector) -> None:
         while (sweep := inbox.get()) is not None:
             t0 = time.thread_time()
             try:
-                reply = ("ok", _deskew_and_cluster(detector, *sweep), 1e3 * (time.thread_time() - t0))
+                reply = ("ok", _cluster_slot(detector, slots, *sweep), 1e3 * (time.thread_time() - t0))
             except Exception as exc:  # handed to the main process, which says what failed
                 reply = ("error", f"{type(exc).__name__}: {exc}", 0.0)
             outbox.put(reply)
@@ -173,6 +219,24 @@ def _receive(conn: Connection, inbox: queue.SimpleQueue) -> None:
         inbox.put(sweep)
         if sweep is None:
             return
+
+
+def _cluster_slot(
+    detector: LidarDetector,
+    slots: SharedSlots,
+    slot: int,
+    n: int,
+    xyz: np.ndarray | None,
+    times_s: np.ndarray | None,
+    motion: SweepMotion | None,
+) -> tuple[np.ndarray | None, SweepClusters]:
+    """One sweep in the process: its inputs from ``slot`` (or the message, ``xyz`` not None), its
+    deskewed points back into the slot (None in the reply) or, for a sweep sent whole, in it."""
+    if xyz is not None:
+        return _deskew_and_cluster(detector, xyz, times_s, motion)
+    points, clusters = _deskew_and_cluster(detector, slots.xyz[slot, :n], slots.times[slot, :n], motion)
+    slots.out[slot, :n] = points
+    return None, clusters
 
 
 def _deskew_and_cluster(
