@@ -69,6 +69,14 @@ def pointcloud2_to_array(msg: Any) -> np.ndarray:
     Organized clouds are flattened row-major: ``arr.reshape(msg.height, msg.width)`` is the
     grid. Field offsets and point_step carry over into the dtype; NaN points stay.
     """
+    points = _points_view(msg)
+    # one copy: a writable array in native order that does not hold on to the message's buffer
+    return points.astype(_native(points.dtype))
+
+
+def _points_view(msg: Any) -> np.ndarray:
+    """The message's points as a read-only structured view of its bytes, in the message's byte
+    order (see :func:`pointcloud2_to_array`)."""
     dtype = cloud_dtype(msg)
     height, width = int(msg.height), int(msg.width)
     row_bytes = width * msg.point_step
@@ -85,9 +93,7 @@ def pointcloud2_to_array(msg: Any) -> np.ndarray:
         padded = np.zeros(height * msg.row_step, np.uint8)
         padded[: data.size] = data[: padded.size]
         rows = padded.reshape(height, msg.row_step)[:, :row_bytes].reshape(-1)
-    points = np.frombuffer(np.ascontiguousarray(rows), dtype=dtype)
-    # one copy: a writable array in native order that does not hold on to the message's buffer
-    return points.astype(_native(dtype))
+    return np.frombuffer(np.ascontiguousarray(rows), dtype=dtype)
 
 
 def array_to_pointcloud2(
@@ -161,13 +167,17 @@ def sweep_from_pointcloud2(msg: Any) -> Sweep:
     ``offset_time``); values that are plainly absolute (> 1e6 s or > 1e15 ns, as Hesai's
     ``timestamp``) have the header stamp subtracted.
     """
-    points = pointcloud2_to_array(msg)
+    # each field is read out of the message's bytes once, into an array of its own: no copy of
+    # the whole structured cloud first, and the finite test on the contiguous axes (on the (N, 3)
+    # array's rows it took 2.5 ms of a 128k-point sweep, per axis 0.2 ms)
+    points = _points_view(msg)
     names = points.dtype.names or ()
     missing = [axis for axis in "xyz" if axis not in names]
     if missing:
         raise BagError(f"PointCloud2 has no field {missing[0]!r} (fields: {', '.join(names)})")
-    xyz = np.stack([points[axis].astype(np.float64) for axis in "xyz"], axis=1)
-    keep = np.isfinite(xyz).all(axis=1)
+    axes = [points[axis].astype(np.float64) for axis in "xyz"]
+    keep = np.isfinite(axes[0]) & np.isfinite(axes[1]) & np.isfinite(axes[2])
+    xyz = np.stack(axes, axis=1)
     if not keep.all():  # a dense cloud (the usual case) is not copied again
         points, xyz = points[keep], xyz[keep]
     stamp_ns = time_to_ns(msg.header.stamp)
