@@ -22,6 +22,9 @@ def test_variants_and_one_timed_run(tmp_path_factory, tmp_path, capsys):
     rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith(f"| {recording.name} |")]
     assert [r.split(" | ")[1] for r in rows] == ["this", "inline"]
     assert all(float(r.split(" | ")[3]) > 0 and float(r.split(" | ")[4]) > 0 for r in rows)
+    # the main thread's stages hold its detection stage; the clustering's CPU is reported either way
+    main_ms, detect_ms, cluster_ms = (float(rows[0].split(" | ")[i]) for i in (5, 6, 7))
+    assert main_ms > detect_ms > 0 and cluster_ms > 0
 
 
 def test_a_variant_runs_its_own_checkout(tmp_path, monkeypatch):
