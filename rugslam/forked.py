@@ -12,7 +12,9 @@ would never end).
 from __future__ import annotations
 
 import multiprocessing
+import queue
 import signal
+import threading
 import weakref
 from collections.abc import Callable
 from multiprocessing.connection import Connection
@@ -72,3 +74,48 @@ def _stop(conn: Connection, process: multiprocessing.process.BaseProcess, join_s
     if process.is_alive():
         process.kill()
         process.join()
+
+
+def serve_queued(conn: Connection, work: Callable[[queue.SimpleQueue, queue.SimpleQueue], None]) -> None:
+    """A worker process's loop: ``work(requests, replies)`` takes the main process's messages
+    from ``requests`` (None at the end: None sent, or the pipe closed) and puts its replies into
+    ``replies``, while two threads of their own read and write the pipe.
+
+    So the main process's next message is taken in at once (it does not wait, mid-send, for the
+    work on the previous one), and a reply and the next message can be on their way at once:
+    two processes each blocked sending a large message would wait for ever.
+    """
+    requests: queue.SimpleQueue = queue.SimpleQueue()
+    replies: queue.SimpleQueue = queue.SimpleQueue()
+    reader = threading.Thread(
+        target=_read_requests, args=(conn, requests), daemon=True, name="rugslam-pipe-in"
+    )
+    sender = threading.Thread(
+        target=_send_replies, args=(conn, replies), daemon=True, name="rugslam-pipe-out"
+    )
+    reader.start()
+    sender.start()
+    try:
+        work(requests, replies)
+    finally:
+        replies.put(None)
+        sender.join()
+
+
+def _read_requests(conn: Connection, requests: queue.SimpleQueue) -> None:
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):  # the main process is gone
+            message = None
+        requests.put(message)
+        if message is None:
+            return
+
+
+def _send_replies(conn: Connection, replies: queue.SimpleQueue) -> None:
+    while (reply := replies.get()) is not None:
+        try:
+            conn.send(reply)
+        except (BrokenPipeError, OSError):  # the main process is gone: nothing to say it to
+            return

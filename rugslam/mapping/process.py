@@ -23,12 +23,11 @@ from __future__ import annotations
 
 import pickle
 import queue
-import threading
 from multiprocessing.connection import Connection
 from typing import Any
 
 from rugslam.errors import RugslamError
-from rugslam.forked import ForkedWorker
+from rugslam.forked import ForkedWorker, serve_queued
 from rugslam.mapping.removal import StaticMapper
 from rugslam.mapping.worker import Job, Labels
 from rugslam.threads import single_threaded_blas
@@ -134,41 +133,9 @@ class MapperProcess:
 
 def _serve(conn: Connection, mapper: StaticMapper) -> None:
     """The process (:class:`rugslam.forked.ForkedWorker`): the mapper's calls in the order
-    received, until None or the main process's end."""
-    # the pipe is read and written by threads of their own while the mapper works: the main
-    # process's next sweep is taken in at once (it does not wait, mid-send, for the mapper to
-    # finish the previous one), and a reply (a sweep's labels) and the next sweep can be on
-    # their way at once (two processes each blocked sending would wait for ever)
-    requests: queue.SimpleQueue[tuple | None] = queue.SimpleQueue()
-    replies: queue.SimpleQueue[tuple | None] = queue.SimpleQueue()
-    reader = threading.Thread(target=_read_requests, args=(conn, requests), daemon=True)
-    sender = threading.Thread(target=_send_replies, args=(conn, replies), daemon=True)
-    reader.start()
-    sender.start()
-    try:
-        _work(requests, mapper, replies)
-    finally:
-        replies.put(None)
-        sender.join()
-
-
-def _read_requests(conn: Connection, requests: queue.SimpleQueue) -> None:
-    while True:
-        try:
-            message = conn.recv()
-        except (EOFError, OSError):  # the main process is gone
-            message = None
-        requests.put(message)
-        if message is None:
-            return
-
-
-def _send_replies(conn: Connection, replies: queue.SimpleQueue) -> None:
-    while (reply := replies.get()) is not None:
-        try:
-            conn.send(reply)
-        except (BrokenPipeError, OSError):
-            return
+    received, until None or the main process's end (the pipe read and written by threads of
+    their own while the mapper works: :func:`rugslam.forked.serve_queued`)."""
+    serve_queued(conn, lambda requests, replies: _work(requests, mapper, replies))
 
 
 def _work(requests: queue.SimpleQueue, mapper: StaticMapper, replies: queue.SimpleQueue) -> None:

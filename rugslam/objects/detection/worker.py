@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import mmap
 import queue
-import threading
 import time
 from collections import deque
 from multiprocessing.connection import Connection
@@ -39,7 +38,7 @@ from multiprocessing.connection import Connection
 import numpy as np
 
 from rugslam.errors import RugslamError
-from rugslam.forked import ForkedWorker
+from rugslam.forked import ForkedWorker, serve_queued
 from rugslam.objects.detection.lidar import LidarDetector, SweepClusters
 from rugslam.slam.deskew import SweepMotion
 from rugslam.slam.odometry import deskewed
@@ -179,46 +178,23 @@ class ClusterWorker:
 
 def _serve(conn: Connection, detector: LidarDetector, slots: SharedSlots) -> None:
     """The process (:class:`rugslam.forked.ForkedWorker`): cluster each sweep received until None
-    or the main process's end. Threads read and write the pipe, so neither side waits on the
-    other's reading: the main process sends the next sweep while this one's reply is still
-    unread, and the next sweep is clustered meanwhile."""
-    inbox: queue.SimpleQueue = queue.SimpleQueue()
-    outbox: queue.SimpleQueue = queue.SimpleQueue()
-    threading.Thread(target=_receive, args=(conn, inbox), daemon=True, name="rugslam-detect-in").start()
-    sender = threading.Thread(target=_send, args=(conn, outbox), daemon=True, name="rugslam-detect-out")
-    sender.start()
+    or the main process's end. The pipe is read and written by threads of their own
+    (:func:`rugslam.forked.serve_queued`), so the main process sends the next sweep while this
+    one's reply is still unread, and the next sweep is clustered meanwhile."""
+    serve_queued(conn, lambda sweeps, replies: _cluster_each(sweeps, replies, detector, slots))
+
+
+def _cluster_each(
+    sweeps: queue.SimpleQueue, replies: queue.SimpleQueue, detector: LidarDetector, slots: SharedSlots
+) -> None:
     with single_threaded_blas():
-        while (sweep := inbox.get()) is not None:
+        while (sweep := sweeps.get()) is not None:
             t0 = time.thread_time()
             try:
                 reply = ("ok", _cluster_slot(detector, slots, *sweep), 1e3 * (time.thread_time() - t0))
             except Exception as exc:  # handed to the main process, which says what failed
                 reply = ("error", f"{type(exc).__name__}: {exc}", 0.0)
-            outbox.put(reply)
-    outbox.put(None)
-    sender.join()
-
-
-def _send(conn: Connection, outbox: queue.SimpleQueue) -> None:
-    """Every reply in ``outbox`` to the main process, until None or the main process is gone."""
-    while (reply := outbox.get()) is not None:
-        try:
-            conn.send(reply)
-        except (BrokenPipeError, OSError):  # the main process is gone: nothing to say it to
-            return
-
-
-def _receive(conn: Connection, inbox: queue.SimpleQueue) -> None:
-    """Every sweep the main process sends, into ``inbox``; None at the end (None sent, or the
-    pipe closed)."""
-    while True:
-        try:
-            sweep = conn.recv()
-        except (EOFError, OSError):
-            sweep = None
-        inbox.put(sweep)
-        if sweep is None:
-            return
+            replies.put(reply)
 
 
 def _cluster_slot(
