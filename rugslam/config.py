@@ -215,6 +215,12 @@ class SlamConfig(Section):
     source_voxel_m: float = Field(
         0.5, gt=0, description="m, voxel size the odometry downsamples each sweep to before registering it"
     )
+    source_max_points: int = Field(
+        0,
+        ge=0,
+        description="count, at most this many of those points are registered, an even subset in bag "
+        "order (registration's cost follows their count); 0 = all",
+    )
     # opt-in, measured on the 40 s test recordings (tools/bench_lio.py --duration 40): VGICP ATE
     # 7.2 / 8.7 / 10.1 mm on sim00 / sim01 / sim02, with 2 context keyframes 7.9 / 8.3 / 10.1
     # (GICP 8.9 / 7.6 / 9.7); rebuilding the GICP target every 2nd keyframe 11.7 / 9.2 mm on sim00 / sim01

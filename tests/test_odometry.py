@@ -324,3 +324,26 @@ def test_voxel_map_keeps_one_centroid_per_voxel():
     points = grid.points[np.argsort(grid.points[:, 0])]
     assert len(grid) == 2
     assert np.allclose(points[0], [0.2, 0.3, 0.4]) and np.allclose(points[1], [5.5, 5.5, 5.5])
+
+
+def test_a_source_cap_registers_an_even_subset_and_still_tracks(frames, gt):
+    """slam.source_max_points: each sweep registers at most that many of its one-per-voxel
+    points, spread over the whole sweep (an even subset in bag order), and the trajectory holds."""
+    cap = 1500
+    frame_list, T_imu_lidar = frames
+    capped, full = Odometry(Config().slam, T_imu_lidar), Odometry(Config().slam, T_imu_lidar)
+    capped.slam.source_max_points = cap
+
+    def step(odometry: Odometry, frame: Frame) -> int:
+        """Odometry.process, keeping the registered point count."""
+        predicted = odometry.predict(frame)
+        estimate = odometry.register(predicted)
+        if estimate.solve:
+            odometry.graph.update()
+        odometry.commit(estimate)
+        return len(predicted.source)
+
+    counts = [(step(capped, frame), step(full, frame)) for frame in frame_list]
+    assert all(n == min(cap, m) for n, m in counts) and any(m > cap for _, m in counts)
+    errors = evaluate(capped.trajectory(), gt)
+    assert errors.ate.rmse < 0.025

@@ -309,6 +309,10 @@ class Odometry:
             xyz_reg, times_reg = xyz_all[static], times_all[static]
             keep = one_per_voxel(xyz_reg, self.source_settings.voxel_m)
         xyz, times = xyz_reg[keep], times_reg[keep]
+        cap = self.slam.source_max_points
+        if cap and len(xyz) > cap:  # an even subset in bag order: spread over the whole sweep
+            even = np.linspace(0, len(xyz) - 1, cap).round().astype(np.int64)
+            xyz, times = xyz[even], times[even]
 
         # deskew: all points to the lidar frame at the sweep start
         motion = self._motion(sweep, imu, T_pred, v_pred, times)
