@@ -358,6 +358,8 @@ slam:
   registration_voxel_m: 0.25
   # m, voxel size the odometry downsamples each sweep to before registering it
   source_voxel_m: 0.5
+  # count, at most this many of those points are registered, an even subset in bag order (registration's cost follows their count); 0 = all
+  source_max_points: 0
   # count, vgicp: a keyframe's covariances are estimated together with this many previous keyframes' points (0 = its own sweep alone)
   vgicp_context_keyframes: 0
   # count, gicp: the registration target is rebuilt from the local map every this many keyframes (1 = at each; its covariances and k-d tree cost grows with the map)
