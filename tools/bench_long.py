@@ -153,8 +153,10 @@ def record(
     samples: list[Sample] = []
     while child.poll() is None:
         try:
-            cpu_s, rss = run_usage(proc)
+            # the main thread first: the process's CPU, read after it, is then never below it
+            # (reading the memory of each process takes a while, and the run goes on meanwhile)
             main_cpu = main_thread_cpu_s(proc)
+            cpu_s, rss = run_usage(proc)
         except psutil.Error:  # ended between poll and the read
             break
         sweeps = count_lines(out / "poses_tum.txt")
