@@ -11,6 +11,7 @@ are imported when first used)::
         pipeline = rugslam.Pipeline.from_bag(bag, cfg)
         for frame in pipeline.frames(bag):
             result = pipeline.step(frame)             # FrameResult: pose, motion, points()
+        # or: for result in pipeline.stream(pipeline.frames(bag)), the same results, as rugslam map
     results = pipeline.results()                      # Results: pose_at(stamp_ns), raw_map()
 """
 
