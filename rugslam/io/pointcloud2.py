@@ -168,8 +168,8 @@ def sweep_from_pointcloud2(msg: Any) -> Sweep:
     ``timestamp``) have the header stamp subtracted.
     """
     # each field is read out of the message's bytes once, into an array of its own: no copy of
-    # the whole structured cloud first, and the finite test on the contiguous axes (on the (N, 3)
-    # array's rows it took 2.5 ms of a 128k-point sweep, per axis 0.2 ms)
+    # the whole structured cloud first, and the finite test on the contiguous axes (on the rows
+    # of the (N, 3) array, numpy's strided reduction cost ten times as much)
     points = _points_view(msg)
     names = points.dtype.names or ()
     missing = [axis for axis in "xyz" if axis not in names]

@@ -73,9 +73,9 @@ class SweepMotion:
         interval the points go through one (9, 3) x (3, n) product with those three matrices,
         and only the two scalars vary per point; translation is interpolated linearly. The
         products and sums run over coordinate rows (3, n), each contiguous: on (n, 3) columns
-        numpy's strided loops took 1.7 times as long (a sweep's 128k points: 18.7 against 6.4 ms),
-        for the same numbers bit for bit. (scipy's Slerp object is some 20 times slower on a
-        sweep's 100k points; a per-point gather of 3x3 matrices some 10 times.)
+        numpy's strided loops took twice as long or more for the same numbers, bit for bit
+        (the "deskew apply" row of ``tools/profile_pipeline.py``). (scipy's Slerp object is some
+        20 times slower on a sweep's 100k points; a per-point gather of 3x3 matrices some 10 times.)
         """
         points = np.asarray(points, dtype=np.float64)
         t = np.asarray(times_s, dtype=np.float64)

@@ -12,9 +12,9 @@ sweep meanwhile, and collects the clusters after the solve: the same clusters, b
 
 The points travel through shared memory mapped before the fork (:class:`SharedSlots`, one slot
 per sweep in flight): the pipe carries only the motion, the clusters and which slot holds what.
-Pickled through the pipe, a sweep's 4 MB of points and times and the 3 MB of deskewed points
-that come back cost the main process some 12 ms a sweep. A sweep too large for a slot goes
-through the pipe.
+Through the pipe, a sweep's 4 MB of points and times and the 3 MB of deskewed points that come
+back were pickled, sent and unpickled on both sides; a slot costs one copy in and one out. A
+sweep too large for a slot goes through the pipe.
 
 Two sweeps may be in flight: ``rugslam map`` submits the next sweep before it collects the
 previous one's clusters (:meth:`rugslam.pipeline.Pipeline.stream`), so the process clusters a
@@ -107,7 +107,7 @@ class ClusterWorker:
         :meth:`rugslam.slam.odometry.SweepPrediction.deskew_inputs` gives them; ``token`` names
         it for :meth:`collect`."""
         if len(self._pending) >= MAX_IN_FLIGHT:  # a step that failed after submitting: dropped
-            self._take(*self._pending.popleft())
+            self._take(self._pending.popleft()[1])
         if self._conn is None:
             self._pending.append((token, (xyz, times_s, motion)))
             return
@@ -137,13 +137,11 @@ class ClusterWorker:
         while self._pending:
             name, inputs = self._pending.popleft()
             if token is None or name == token:
-                return self._take(name, inputs, keep=True)
-            self._take(name, inputs)
+                return self._take(inputs, keep=True)
+            self._take(inputs)
         raise DetectionProcessError("no sweep was submitted")
 
-    def _take(
-        self, token: int, inputs: tuple | None, keep: bool = False
-    ) -> tuple[np.ndarray, SweepClusters] | None:
+    def _take(self, inputs: tuple, keep: bool = False) -> tuple[np.ndarray, SweepClusters] | None:
         """One submitted sweep's result (None, and nothing computed inline, where not ``keep``)."""
         if self._conn is None:
             if not keep:
